@@ -121,8 +121,11 @@ def run(quick=False):
                  "goal": "<= 1", "note": f"the event rate of the notes' comparison; wall RTF {wall / simulated:.2f}"})
 
     def empty_run():
+        from models.brian_setup import collector_frozen
+
         snn.reset()
-        snn.network.run(duration_s * b2.second)
+        with collector_frozen():  # as estimate_angles_snn runs the network
+            snn.network.run(duration_s * b2.second)
 
     cpu, wall, _ = _timed(empty_run, repeats)
     rows.append({"name": "hough_snn RTF, no events (per-step floor)", "value": cpu / duration_s, "unit": "s/s",

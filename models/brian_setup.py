@@ -5,12 +5,14 @@ puts the Cython cache in a project folder (the default, ``~/.cython``, is shared
 on the machine; a project folder survives between runs and is easy to clear).
 """
 
+import gc
 import os
+from contextlib import contextmanager
 from pathlib import Path
 
 import brian2
 
-__all__ = ["configure_brian", "CACHE_DIR"]
+__all__ = ["configure_brian", "CACHE_DIR", "collector_frozen"]
 
 #: Cython cache of the project. Override with the environment variable ``NEURODRONE_CACHE``.
 CACHE_DIR = Path(os.environ.get("NEURODRONE_CACHE", Path(__file__).resolve().parents[1] / ".cache"))
@@ -43,3 +45,23 @@ def configure_brian(target=None):
     brian2.prefs.logging.file_log = False
     brian2.prefs.logging.std_redirection = False
     return target
+
+
+@contextmanager
+def collector_frozen():
+    """Keep the objects alive now out of the cyclic garbage collector's passes within the block.
+
+    ``brian2.Network.run`` starts with a full ``gc.collect()`` (to warn about objects left out of
+    the network). Its cost grows with everything alive in the process: 0.1 s with the vision
+    network alone, 0.25 s beside a second of camera events, once per ``run()`` (10-25 % of a 1 s
+    run). Inside this block the collector looks only at objects created in it
+    (:func:`gc.freeze`); reference counting still frees everything as usual, and the collector
+    sees the older objects again when the block ends. Nesting is allowed.
+    """
+    outermost = gc.get_freeze_count() == 0
+    gc.freeze()
+    try:
+        yield
+    finally:
+        if outermost:
+            gc.unfreeze()

@@ -525,7 +525,10 @@ class SpikingPDController:
 
     def run(self, duration_s, report=None):
         """One run of the network for ``duration_s`` seconds (call it once per trial)."""
-        self.network.run(float(duration_s) * b2.second, report=report)
+        from models.brian_setup import collector_frozen
+
+        with collector_frozen():
+            self.network.run(float(duration_s) * b2.second, report=report)
 
     # --- records -------------------------------------------------------------------------------
     def _record_b_count(self, t):

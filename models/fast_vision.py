@@ -6,7 +6,8 @@ namespaces, its synapses' ``i``, ``j``, ``w`` and ``on_pre`` statements, and Bri
 the objects in the schedule) and turns it into flat arrays that one Numba kernel executes, step
 by step, in the order of :data:`models.loihi_lif.LOIHI_SCHEDULE`:
 
-1. ``groups``: each compartment's ``not_refractory = (n - lastspike_step) >= refractory_steps``; a
+1. ``groups``: each compartment's ``not_refractory = (n - lastspike_step) >= refractory_steps``
+   (always true for a group without refractoriness, whose refractory period is one step); a
    non-refractory compartment decays, ``v = exp(-dt/tau_v) · v`` (the factor computed once, with
    the same C ``exp`` of the same ``(-dt)/tau_v`` that Brian2's generated code computes);
 2. ``synapses``: each synaptic pathway in Brian2's order (sorted by name within the slot), for
@@ -82,12 +83,16 @@ __all__ = [
 ]
 
 # The statements the kernel executes, exactly as models.loihi_lif writes them.
+# A group with a one-step refractory period has no refractoriness at all (models.loihi_lif):
+# its decay has no "(unless refractory)" and the synapses into it no "* int(not_refractory_post)".
 _LIF_DECAY_EQUATION = "dv/dt = -v / tau_v : 1 (unless refractory)"
+_LIF_DECAY_EQUATION_NO_REFRACTORY = "dv/dt = -v / tau_v : 1"
 _LIF_NO_DECAY_EQUATION = "v : 1"
 _LIF_THRESHOLD = "v > v_th"
 _LIF_RESET = "v = 0"
-_ON_PRE_WEIGHT = "v_post += w * int(not_refractory_post)"
-_ON_PRE_COUNT = "v_post += w * (event_count_pre - 1) * int(not_refractory_post)"
+_REFRACTORY_GATE = " * int(not_refractory_post)"
+_ON_PRE_WEIGHT = "v_post += w" + _REFRACTORY_GATE
+_ON_PRE_COUNT = "v_post += w * (event_count_pre - 1)" + _REFRACTORY_GATE
 _INPUT_THRESHOLD = "event_count > 0"
 
 #: Kinds of compartment in :class:`CompiledNetwork`.
@@ -192,7 +197,11 @@ def _compile_group(group, dt_s):
         raise FastEngineError(f"compile_network: group {name} has threshold {threshold!r} and reset {reset!r}; "
                               f"the kernel executes only {_LIF_THRESHOLD!r} and {_LIF_RESET!r}")
     first = " ".join(equations[0].split()) if equations else ""
-    if first == " ".join(_LIF_DECAY_EQUATION.split()):
+    refractory = group._refractory
+    if first == " ".join(_LIF_DECAY_EQUATION_NO_REFRACTORY.split()) and refractory is False:
+        tau_v = float(group.namespace["tau_v"])
+        factor = math.exp((-dt_s) / tau_v)  # as below
+    elif first == " ".join(_LIF_DECAY_EQUATION.split()):
         tau_v = float(group.namespace["tau_v"])
         # Brian2's generated code: _lio_2 = (- dt) / tau_v; _lio_3 = exp(_lio_2); _v = _lio_3 * v
         factor = math.exp((-dt_s) / tau_v)
@@ -206,7 +215,9 @@ def _compile_group(group, dt_s):
         raise FastEngineError(f"compile_network: group {name} has further equations {extra!r} that change in a run; "
                               "the kernel executes only v")
     v_th = float(group.namespace["v_th"])
-    refractory = group._refractory
+    if refractory is False:
+        # no refractoriness: the same spikes as a refractory period of one step
+        return KIND_LIF, factor, v_th, 1
     if isinstance(refractory, str):
         raise FastEngineError(f"compile_network: group {name} has a refractory condition {refractory!r}; the kernel "
                               "executes only a fixed refractory period")
@@ -220,6 +231,10 @@ def _compile_group(group, dt_s):
 def _pathway_terms(synapses):
     """Whether the pathway adds the event-count term, or FastEngineError for other statements."""
     statements = _normalise(synapses.pre.code)
+    target = synapses.target.source if isinstance(synapses.target, b2.Subgroup) else synapses.target
+    if getattr(target, "_refractory", None) is False:
+        # a target without refractoriness: the statements carry no refractory gate
+        statements = [line + _REFRACTORY_GATE for line in statements]
     if statements == [_ON_PRE_WEIGHT]:
         return False
     if statements == [_ON_PRE_WEIGHT, _ON_PRE_COUNT]:

@@ -76,8 +76,8 @@ import brian2 as b2
 import numpy as np
 
 from models import hough_geometry as geometry
-from models.brian_setup import CACHE_DIR, configure_brian
-from models.loihi_lif import LOIHI_SCHEDULE, decay_steps_to_tau, lif_group, lif_synapses
+from models.brian_setup import CACHE_DIR, collector_frozen, configure_brian
+from models.loihi_lif import LOIHI_SCHEDULE, decay_steps_to_tau, lif_group, lif_synapses, refractory_gate
 
 __all__ = [
     "HoughNetworkError",
@@ -388,7 +388,7 @@ class SpikingHoughNetwork:
         # in that step, so one step of a cell adds w · event_count in all.
         input_to_hough = lif_synapses(
             inputs, hough, "hough_input_to_hough", weight=p.hough_weight, i=pre, j=post, share_clock=True,
-            extra_on_pre="v_post += w * (event_count_pre - 1) * int(not_refractory_post)",
+            extra_on_pre="v_post += w * (event_count_pre - 1)" + refractory_gate(hough),
             role="binary Hough connection r = x·cos θ + y·sin θ; adds w · (events of the cell in its step)")
         pre, post = geometry.readout_connections(p.n_theta, p.n_r)
         hough_to_readout = lif_synapses(hough, angles, "hough_to_readout", weight=p.readout_weight, i=pre, j=post,
@@ -611,7 +611,8 @@ def estimate_angles_snn(events, width, height, params=None, network=None):
     feeder = b2.NetworkOperation(feed_next_period, dt=period * p.dt, when="start", name="hough_offline_feeder")
     network.network.add(feeder)
     try:
-        network.network.run(n_steps * p.dt)
+        with collector_frozen():
+            network.network.run(n_steps * p.dt)
     finally:
         network.network.remove(feeder)
     t20, raw = network.raw_output()

@@ -28,6 +28,8 @@ __all__ = [
     "lif_group",
     "lif_synapses",
     "decay_steps_to_tau",
+    "has_refractoriness",
+    "refractory_gate",
 ]
 
 #: Brian2 schedule that reproduces Loihi's order within a step: decay (``groups``), add the input
@@ -89,6 +91,29 @@ def decay_steps_to_tau(decay_steps, dt):
     return decay_steps * dt
 
 
+def has_refractoriness(refractory_steps):
+    """Whether a refractory period of ``refractory_steps`` steps ever blocks input (> 1 step).
+
+    One step (the spike's own) blocks nothing in :data:`LOIHI_SCHEDULE`, see :func:`lif_group`.
+    """
+    return int(refractory_steps) > 1
+
+
+def refractory_gate(target):
+    """The factor that stops input to a refractory :func:`lif_group` ``target`` in ``on_pre`` code.
+
+    ``" * int(not_refractory_post)"`` for a target with a refractory period of more than one
+    step, ``""`` otherwise (such a target has no refractoriness, see :func:`lif_group`). Append it
+    to any extra ``on_pre`` statement that adds to ``v_post``.
+    """
+    if isinstance(target, b2.Subgroup):
+        target = target.source
+    lif = getattr(target, "_lif", None)
+    if lif is not None and not has_refractoriness(lif.refractory_steps):
+        return ""
+    return " * int(not_refractory_post)"
+
+
 def lif_group(n, name, *, v_th, dt, tau_v=None, refractory_steps=1, role="", extra_equations="", clock=None):
     """Build a group of Loihi compartments.
 
@@ -127,10 +152,16 @@ def lif_group(n, name, *, v_th, dt, tau_v=None, refractory_steps=1, role="", ext
         )
     if clock is not None and abs(float(clock.dt) - float(dt)) > 1e-12:
         raise ValueError(f"lif_group({name}).clock: its dt must equal dt = {dt} (got {clock.dt})")
+    # A refractory period of one step (the spike's own step) never blocks anything in
+    # LOIHI_SCHEDULE: input arrives before the threshold test, so a compartment that fired at
+    # step n takes input again from step n + 1 on, as without refractoriness. Brian2's refractory
+    # machinery (a per-compartment test in every state update, threshold and synaptic addition)
+    # is then left out: the same spikes, a cheaper step.
+    refractory = has_refractoriness(refractory_steps)
     if tau_v is None:
         eqs = "v : 1"
     else:
-        eqs = "dv/dt = -v / tau_v : 1 (unless refractory)"
+        eqs = "dv/dt = -v / tau_v : 1" + (" (unless refractory)" if refractory else "")
     if extra_equations:
         eqs = eqs + "\n" + extra_equations
     namespace = {"v_th": float(v_th)}
@@ -141,7 +172,7 @@ def lif_group(n, name, *, v_th, dt, tau_v=None, refractory_steps=1, role="", ext
         eqs,
         threshold="v > v_th",
         reset="v = 0",
-        refractory=int(refractory_steps) * dt,
+        refractory=int(refractory_steps) * dt if refractory else False,
         method="exact",
         namespace=namespace,
         name=name,
@@ -190,7 +221,7 @@ def lif_synapses(source, target, name, *, weight, i=None, j=None, condition=None
     model = "w : 1" if plastic else "w : 1 (constant)"
     if extra_model:
         model = model + "\n" + extra_model
-    on_pre = "v_post += w * int(not_refractory_post)"
+    on_pre = "v_post += w" + refractory_gate(target)
     if extra_on_pre:
         on_pre = on_pre + "\n" + extra_on_pre
     timing = {"clock": target.clock} if share_clock else {"dt": target.clock.dt}

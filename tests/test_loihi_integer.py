@@ -12,7 +12,7 @@ import pytest
 
 from loihi_constraints import chip
 from loihi_constraints.integer import add_integer_twin, compare_spikes, population_values
-from models.loihi_lif import LOIHI_SCHEDULE, lif_group, lif_synapses
+from models.loihi_lif import LOIHI_SCHEDULE, lif_group, lif_synapses, refractory_gate
 
 import loihi_standins
 
@@ -216,7 +216,7 @@ def payload_run(binary, tag):
     cells.count = 3
     g = lif_group(1, f"payload_sink_{tag}", v_th=100.0, dt=DT)
     syn = lif_synapses(cells, g, f"payload_in_{tag}", weight=1.0, i=[0], j=[0],
-                       extra_on_pre="v_post += w * (count_pre - 1) * int(not_refractory_post)")
+                       extra_on_pre="v_post += w * (count_pre - 1)" + refractory_gate(g))
     net = b2.Network(cells, g, syn)
     net.schedule = LOIHI_SCHEDULE
     twin = add_integer_twin(net, binary_spikes=binary)

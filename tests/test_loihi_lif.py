@@ -51,3 +51,73 @@ def test_refuses_bad_sizes():
         lif_group(0, "bad", v_th=1.0, dt=DT)
     with pytest.raises(ValueError, match="refractory_steps"):
         lif_group(1, "bad2", v_th=1.0, dt=DT, refractory_steps=64)
+
+
+def _driven_spikes(refractory_steps, use_brian2_refractoriness):
+    """Spikes of 20 compartments (tau 3 steps, threshold 2.5) under seeded random input spikes.
+
+    ``use_brian2_refractoriness`` builds the compartment by hand with Brian2's refractory machinery
+    (``(unless refractory)``, ``refractory = steps · dt``, gated synapses), as lif_group did before
+    it left that machinery out for a one-step period.
+    """
+    configure_brian("numpy")
+    rng = np.random.default_rng(7)
+    n_in, n_out, n_steps = 30, 20, 400
+    active = rng.random((n_steps, n_in)) < 0.15
+    steps, index = np.nonzero(active)
+    source = b2.SpikeGeneratorGroup(n_in, index, steps * DT, dt=DT)
+    pre = rng.integers(0, n_in, 200)
+    post = rng.integers(0, n_out, 200)
+    weight = rng.uniform(0.2, 1.2, 200)
+    if use_brian2_refractoriness:
+        group = b2.NeuronGroup(n_out, "dv/dt = -v / tau_v : 1 (unless refractory)", threshold="v > v_th",
+                               reset="v = 0", refractory=refractory_steps * DT, method="exact", dt=DT,
+                               namespace={"tau_v": 3 * DT, "v_th": 2.5})
+        syn = b2.Synapses(source, group, "w : 1 (constant)", on_pre="v_post += w * int(not_refractory_post)", dt=DT)
+        syn.connect(i=pre, j=post)
+        syn.w[:] = weight
+    else:
+        group = lif_group(n_out, "driven", v_th=2.5, dt=DT, tau_v=3 * DT, refractory_steps=refractory_steps)
+        syn = lif_synapses(source, group, "driven_syn", weight=weight, i=pre, j=post)
+    monitor = b2.SpikeMonitor(group)
+    net = b2.Network(source, group, syn, monitor)
+    net.schedule = LOIHI_SCHEDULE
+    net.run(n_steps * DT)
+    return group, np.asarray(monitor.i), np.round(np.asarray(monitor.t / DT)).astype(int)
+
+
+def test_one_step_refractory_period_is_no_refractoriness():
+    # lif_group leaves Brian2's refractory machinery out for a 1-step period: the spikes must be
+    # exactly those of the machinery with refractory = 1 step (same float operations).
+    group, i_fast, t_fast = _driven_spikes(1, use_brian2_refractoriness=False)
+    _, i_ref, t_ref = _driven_spikes(1, use_brian2_refractoriness=True)
+    assert "not_refractory" not in group.variables
+    assert len(t_ref) > 50  # the input drives the compartments over the threshold often
+    np.testing.assert_array_equal(t_fast, t_ref)
+    np.testing.assert_array_equal(i_fast, i_ref)
+
+
+def test_longer_refractory_period_keeps_the_machinery():
+    group, i_lif, t_lif = _driven_spikes(3, use_brian2_refractoriness=False)
+    _, i_ref, t_ref = _driven_spikes(3, use_brian2_refractoriness=True)
+    assert "not_refractory" in group.variables
+    assert len(t_ref) > 50
+    np.testing.assert_array_equal(t_lif, t_ref)
+    np.testing.assert_array_equal(i_lif, i_ref)
+    # and it blocks: no compartment fires in two steps less than 3 apart
+    for k in np.unique(i_lif):
+        assert np.all(np.diff(t_lif[i_lif == k]) >= 3)
+
+
+def test_collector_frozen_restores_the_collector():
+    import gc
+
+    from models.brian_setup import collector_frozen
+
+    assert gc.get_freeze_count() == 0
+    with collector_frozen():
+        assert gc.get_freeze_count() > 0
+        with collector_frozen():  # nested: the outer block unfreezes
+            pass
+        assert gc.get_freeze_count() > 0
+    assert gc.get_freeze_count() == 0
