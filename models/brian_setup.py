@@ -44,6 +44,9 @@ def configure_brian(target=None):
     brian2.prefs.codegen.string_expression_target = "numpy"
     brian2.prefs.logging.file_log = False
     brian2.prefs.logging.std_redirection = False
+    # Input groups fire on a count and need no reset: reset=None builds no resetter code object
+    # (one less per step), for which Brian2 warns "sets a threshold but neither a reset ...".
+    brian2.BrianLogger.suppress_name("only_threshold")
     return target
 
 

@@ -276,7 +276,7 @@ def spike_generator_group(n, name, dt, role=""):
     brian2.NeuronGroup
         With the shared integer variable ``fire_index``.
     """
-    group = b2.NeuronGroup(int(n), "fire_index : integer (shared)", threshold="i == fire_index", reset="",
+    group = b2.NeuronGroup(int(n), "fire_index : integer (shared)", threshold="i == fire_index", reset=None,
                            name=name, dt=dt)
     group.fire_index = -1
     group._role = role
@@ -285,7 +285,7 @@ def spike_generator_group(n, name, dt, role=""):
 
 def _tonic_group(name, dt, role=""):
     """A one-neuron host input that fires at every step (on Loihi: a compartment with a bias)."""
-    group = b2.NeuronGroup(1, "", threshold="True", reset="", name=name, dt=dt)
+    group = b2.NeuronGroup(1, "", threshold="True", reset=None, name=name, dt=dt)
     group._role = role
     return group
 

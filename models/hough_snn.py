@@ -358,7 +358,7 @@ class SpikingHoughNetwork:
         # one clock for every object: Brian2 then skips the per-step bookkeeping of several clocks
         clock = b2.Clock(dt=dt, name="hough_clock")
 
-        inputs = b2.NeuronGroup(self.n_cells, "event_count : integer", threshold="event_count > 0", reset="",
+        inputs = b2.NeuronGroup(self.n_cells, "event_count : integer", threshold="event_count > 0", reset=None,
                                 namespace={"take_event_count": take_event_count}, name=LAYER_NAMES["input"],
                                 clock=clock)
         reader = inputs.run_regularly("event_count = take_event_count(i, t_in_timesteps, N)",
