@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+from models.errors import ModelError
 
 __all__ = [
     "SET_POINTS_DEG",
@@ -82,7 +83,7 @@ CONTROLLERS = ("snn_adaptive", "cpu_pd")
 CONDITIONS = ("no_weight", "with_weight")
 
 
-class AdaptationError(ValueError):
+class AdaptationError(ModelError, ValueError):
     """A bad setting of the experiment; the message names it, its value and the limit."""
 
 

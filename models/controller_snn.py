@@ -65,6 +65,7 @@ import numpy as np
 
 from models.loihi_lif import LOIHI_SCHEDULE, lif_group, lif_synapses
 from models.value_coding import T_MAX, ValueCode
+from models.errors import ModelError
 
 __all__ = [
     "ControllerParameterError",
@@ -75,7 +76,7 @@ __all__ = [
 ]
 
 
-class ControllerParameterError(ValueError):
+class ControllerParameterError(ModelError, ValueError):
     """A parameter of the spiking controller outside its range (names it, its value and the limit)."""
 
 

@@ -42,11 +42,12 @@ import numpy as np
 from models.kalman import AngleRateKalman
 from plant.angles import axial_difference, full_difference, wrap_axial
 from plant.events import EVENT_DTYPE
+from models.errors import ModelError
 
 __all__ = ["CpuHoughError", "CpuHoughParameters", "CpuHoughEstimator", "CpuHoughTrace", "run_cpu_estimator", "estimate_angles_cpu"]
 
 
-class CpuHoughError(ValueError):
+class CpuHoughError(ModelError, ValueError):
     """A parameter or an input of the CPU baseline is out of range; the message names the
     object, the quantity, the value and the limit."""
 

@@ -78,6 +78,7 @@ import numpy as np
 from models import hough_geometry as geometry
 from models.brian_setup import CACHE_DIR, collector_frozen, configure_brian
 from models.loihi_lif import LOIHI_SCHEDULE, decay_steps_to_tau, lif_group, lif_synapses, refractory_gate
+from models.errors import ModelError
 
 __all__ = [
     "HoughNetworkError",
@@ -88,7 +89,7 @@ __all__ = [
 ]
 
 
-class HoughNetworkError(ValueError):
+class HoughNetworkError(ModelError, ValueError):
     """Bad input to the spiking Hough network; the message names the object, the quantity, the
     value and the limit, e.g. ``SpikingHoughNetwork.feed: event x = 250 px is outside the sensor
     (width 240 px)``."""

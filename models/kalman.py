@@ -15,11 +15,12 @@ so a filter fed by a Hough transform never sees a spurious 180° jump.
 import numpy as np
 
 from plant.angles import wrap_axial, wrap_full
+from models.errors import ModelError
 
 __all__ = ["AngleRateKalman", "KalmanFilterError"]
 
 
-class KalmanFilterError(ValueError):
+class KalmanFilterError(ModelError, ValueError):
     """A parameter or a call of the Kalman filter is out of range; the message names both."""
 
 

@@ -28,6 +28,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from plant.angles import axial_difference, full_difference
+from models.errors import ModelError
 
 __all__ = [
     "MAX_SHIFT_S",
@@ -55,7 +56,7 @@ LOST_SPEED_FRACTION = 0.10
 MIN_SPEED_FOR_RULE_DEG_S = 50.0
 
 
-class MetricsError(ValueError):
+class MetricsError(ModelError, ValueError):
     """Traces that cannot be scored: the message names the quantity, its value and the limit."""
 
 

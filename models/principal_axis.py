@@ -11,11 +11,12 @@ ground-truth angle.
 from dataclasses import dataclass
 
 import numpy as np
+from models.errors import ModelError
 
 __all__ = ["PrincipalAxisError", "PrincipalAxisTrace", "principal_axis_angles", "fit_rate_deg_s"]
 
 
-class PrincipalAxisError(ValueError):
+class PrincipalAxisError(ModelError, ValueError):
     """A bad argument of the principal-axis reference; the message names it and its limit."""
 
 

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from models.errors import ModelError
 
 __all__ = [
     "TrialError",
@@ -45,7 +46,7 @@ __all__ = [
 RESULT_FORMAT = 1
 
 
-class TrialError(ValueError):
+class TrialError(ModelError, ValueError):
     """A trial spec or a sweep setting is invalid; the message names it, its value and the limit."""
 
 

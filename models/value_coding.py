@@ -19,6 +19,7 @@ The command population decodes by the paper's Eq. 1, ``idx/N·(T_max − T_min) 
 from dataclasses import dataclass
 
 import numpy as np
+from models.errors import ModelError
 
 __all__ = [
     "ValueCodingError",
@@ -31,7 +32,7 @@ __all__ = [
     "encode_command",
 ]
 
-class ValueCodingError(ValueError):
+class ValueCodingError(ModelError, ValueError):
     """A value code or a value/index outside it; the message names the code, the quantity and the limit."""
 
 

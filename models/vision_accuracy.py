@@ -43,13 +43,14 @@ from pathlib import Path
 import numpy as np
 
 from plant.angles import axial_difference, full_difference
+from models.errors import ModelError
 
 __all__ = [
     "VisionAccuracyError", "SPEEDS_DEG_S", "series_accuracy", "evaluate_speed", "spin_interval", "wheel_check", "still_check",
     "real_recordings_check", "shared_data_dir", "run_estimators", "main",
 ]
 
-class VisionAccuracyError(ValueError):
+class VisionAccuracyError(ModelError, ValueError):
     """A bad argument of the evaluation; the message names it, its value and the limit."""
 
 
