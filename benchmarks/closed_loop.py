@@ -96,6 +96,8 @@ def measure_trial(engine, duration_s, seed=0):
     watches = {name: _Stopwatch() for name in ("camera", "plant", "vision_feed", "vision_read", "kernel")}
     watches["camera"].wrap(parts.camera, "events_until")
     watches["plant"].wrap(parts.drone, "step")
+    if hasattr(parts.drone, "step_into"):  # the loop steps the plant into its own buffer
+        watches["plant"].wrap(parts.drone, "step_into")
     watches["vision_feed"].wrap(parts.vision, "observe")
     watches["vision_read"].wrap(parts.vision, "read")
     if engine == "fast":

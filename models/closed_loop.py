@@ -49,7 +49,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 import numpy as np
 
 from models.controller_cpu import RATE_WINDOW_S
-from plant.angles import axial_difference, full_difference, wrap_axial, wrap_full
+from plant.angles import axial_difference, full_difference, wrap_full
 
 __all__ = [
     "PATHS",
@@ -198,12 +198,16 @@ class SetPoint:
 
     def angle_deg(self, t_s):
         """Reference angle (°) at times ``t_s`` (s)."""
+        if isinstance(t_s, (float, int)):
+            return self.angle
         t = np.asarray(t_s, dtype=float)
         out = np.full(t.shape, self.angle)
         return out if out.ndim else float(out)
 
     def rate_deg_s(self, t_s):
         """Reference rate (°/s): zero."""
+        if isinstance(t_s, (float, int)):
+            return 0.0
         t = np.asarray(t_s, dtype=float)
         out = np.zeros(t.shape)
         return out if out.ndim else 0.0
@@ -386,6 +390,18 @@ class ClosedLoopResult:
 # ---------------------------------------------------------------------------------------------
 
 
+def _wrap_axial_float(angle_deg):
+    """:func:`plant.angles.wrap_axial` of one float, in Python floats: the same operations (Python's
+    float ``%`` and NumPy's remainder are both C's ``fmod`` with the result's sign set to the
+    divisor's), without NumPy's per-call overhead."""
+    return (angle_deg + 90.0) % 180.0 - 90.0
+
+
+def _wrap_full_float(angle_deg):
+    """:func:`plant.angles.wrap_full` of one float, in Python floats (the same operations)."""
+    return -((-angle_deg + 180.0) % 360.0) + 180.0
+
+
 class CpuVisionPath:
     """Events over USB to the host, the CPU event-Hough + Kalman estimator every 1 ms.
 
@@ -437,7 +453,7 @@ class CpuVisionPath:
         while self._outputs and self._outputs[0][0] <= t_us:
             _, angle, rate = self._outputs.pop(0)
             if angle is not None:
-                self._latest = (float(wrap_full(angle)), None if rate is None else float(rate))
+                self._latest = (_wrap_full_float(float(angle)), None if rate is None else float(rate))
         return self._latest
 
     def latencies(self):
@@ -487,12 +503,12 @@ class SpikingVisionPath:
     def read(self, t_us):
         """The smoothed estimate at ``t_us`` (axial, °) and its finite-difference rate (°/s)."""
         angle = self.snn.smoothed_angle_deg()
-        if angle is None or not np.isfinite(angle):
+        if angle is None or not math.isfinite(angle):
             return (None, None)
-        angle = float(wrap_axial(angle))
+        angle = _wrap_axial_float(float(angle))
         if self._history:
             t_prev, unwrapped_prev = self._history[-1]
-            unwrapped = unwrapped_prev + float(axial_difference(angle, unwrapped_prev))
+            unwrapped = unwrapped_prev + _wrap_axial_float(angle - unwrapped_prev)
         else:
             unwrapped = angle
         self._history.append((t_us, unwrapped))
@@ -520,21 +536,44 @@ class EncoderFeedbackPath:
     the controller issue's loop see the same measurement.
     """
 
+    #: Samples kept before old ones are dropped (the 10 ms window at 20 kHz is 200) [chosen]:
+    #: 1024, as the lists this path kept before; dropping keeps the two samples before the window.
+    _KEEP_MAX = 2 * 512
+
     def __init__(self, drone, encoder, reference, window_s=None):
         self.drone = drone
         self.encoder = encoder
         self.reference = reference
         self.window_s = ENCODER_RATE_WINDOW_S if window_s is None else float(window_s)
-        self._t = [float(drone.time_s) if hasattr(drone, "time_s") else 0.0]
-        self._reading = [float(encoder.read(drone.roll_deg))]
+        # the readings and their times, in preallocated arrays (the first self._count are in use)
+        self._t = np.empty(4 * self._KEEP_MAX)
+        self._reading = np.empty(4 * self._KEEP_MAX)
+        self._t[0] = float(drone.time_s) if hasattr(drone, "time_s") else 0.0
+        self._reading[0] = float(encoder.read(drone.roll_deg))
+        self._count = 1
 
     def observe_plant(self, t_s, roll_deg):
         """Read the encoder at the plant's sub-step samples of the last millisecond."""
-        self._t.extend(float(t) for t in np.atleast_1d(t_s))
-        self._reading.extend(float(r) for r in np.atleast_1d(self.encoder.read(np.asarray(roll_deg, dtype=float))))
-        keep = max(2, int(np.searchsorted(self._t, self._t[-1] - self.window_s - 1e-9)))
-        if keep > 2 * 512:  # drop old samples now and then
-            del self._t[: keep - 2], self._reading[: keep - 2]
+        t_new = np.atleast_1d(np.asarray(t_s, dtype=float))
+        reading_new = np.atleast_1d(np.asarray(self.encoder.read(np.asarray(roll_deg, dtype=float)), dtype=float))
+        count, m = self._count, len(t_new)
+        if len(reading_new) != m:
+            raise ClosedLoopConfigError(f"EncoderFeedbackPath.observe_plant: {len(reading_new)} readings for {m} times")
+        if count + m > len(self._t):
+            size = 2 * (count + m)
+            self._t = np.concatenate([self._t[:count], np.empty(size - count)])
+            self._reading = np.concatenate([self._reading[:count], np.empty(size - count)])
+        self._t[count:count + m] = t_new
+        self._reading[count:count + m] = reading_new
+        count += m
+        t = self._t[:count]
+        keep = max(2, int(np.searchsorted(t, t[-1] - self.window_s - 1e-9)))
+        if keep > self._KEEP_MAX:  # drop old samples now and then
+            drop = keep - 2
+            self._t[:count - drop] = self._t[drop:count]
+            self._reading[:count - drop] = self._reading[drop:count]
+            count -= drop
+        self._count = count
 
     def observe(self, events, t_end_us, seen_deg=None):
         """Nothing to do with events: the encoder path has no camera."""
@@ -542,14 +581,15 @@ class EncoderFeedbackPath:
     def read(self, t_us):
         """(reference - drone encoder, its rate) at ``t_us``: (°, °/s)."""
         t_s = t_us * 1e-6
+        count = self._count
         reference = float(self.reference.angle_deg(t_s))
-        error = float(full_difference(reference, self._reading[-1]))
-        t = np.asarray(self._t)
+        error = _wrap_full_float(reference - float(self._reading[count - 1]))
+        t = self._t[:count]
         first = int(np.searchsorted(t, t[-1] - self.window_s - 1e-9))
         first = min(first, len(t) - 2)
         rate = None
         if len(t) >= 2:
-            tw, yw = t[first:], np.asarray(self._reading[first:])
+            tw, yw = t[first:], self._reading[first:count]
             tc = tw - tw.mean()
             slope = float(np.dot(tc, yw - yw.mean()) / np.dot(tc, tc))
             reference_rate = float(self.reference.rate_deg_s(t_s)) if hasattr(self.reference, "rate_deg_s") else 0.0
@@ -611,7 +651,8 @@ class LoopParts:
     Attributes
     ----------
     drone : object
-        ``step(u, duration_s) -> (t_s, roll_deg)`` and ``roll_deg`` (°).
+        ``step(u, duration_s) -> (t_s, roll_deg)`` and ``roll_deg`` (°); the project's
+        :class:`plant.dualcopter.DualCopter` is stepped with its ``step_into`` (same numbers).
     disk : object
         ``angle_deg(t_s)`` (°, continuous).
     drone_encoder, disk_encoder : object
@@ -700,10 +741,101 @@ def build_parts(config):
                      camera=camera, vision=vision, controller=controller, networks=networks)
 
 
+def _pure_disk_types():
+    """Disks whose ``angle_deg`` is a pure, element-by-element function of time: the angle at a
+    time is the same whichever array (or float) it is asked in, so it may be evaluated ahead."""
+    from plant.disk import ConstantSpeedDisk, HandTurnsDisk
+
+    return (ConstantSpeedDisk, HandTurnsDisk, SetPoint)
+
+
+class _DiskOnSubstepGrid:
+    """The disk's angle at the plant's sub-step times, evaluated a block of ticks at a time.
+
+    With the project's :class:`plant.dualcopter.DualCopter` (started at t = 0) the camera's
+    samples of a tick are the sub-step times ``j · substep_us`` (µs), ``j = k·m … (k+1)·m`` with
+    ``m`` sub-steps per tick: the times the per-tick form rounds the plant's times to. This
+    evaluates the (pure) disk at those times for :data:`BLOCK_TICKS` ticks in one call and hands
+    out each tick's window: the same numbers as one call per tick, without its overhead.
+
+    Parameters
+    ----------
+    disk : object
+        A disk of :func:`_pure_disk_types`.
+    substep_us : int
+        The plant's sub-step (µs).
+    per_tick : int
+        Sub-steps per loop period.
+    """
+
+    #: Ticks evaluated per call of the disk [chosen]: 250 (0.25 s, 5001 sub-step times, 40 kB),
+    #: long enough that the call's overhead is spread thin, short enough to stay in cache.
+    BLOCK_TICKS = 250
+
+    def __init__(self, disk, substep_us, per_tick):
+        self.disk = disk
+        self.substep_us = int(substep_us)
+        self.per_tick = int(per_tick)
+        self._span = self.BLOCK_TICKS * self.per_tick
+        self._base = None
+        self._t_us = self._angles = None
+
+    @classmethod
+    def for_parts(cls, drone, disk, n_ticks):
+        """The grid for these parts, or None where the samples are not the sub-step grid."""
+        from plant.dualcopter import DualCopter
+
+        if type(drone) is not DualCopter or type(disk) not in _pure_disk_types() or drone.time_s != 0.0:
+            return None
+        h_us = drone.params.substep_s * 1e6
+        substep_us = int(round(h_us))
+        if substep_us < 1 or LOOP_PERIOD_US % substep_us:
+            return None
+        per_tick = LOOP_PERIOD_US // substep_us
+        # the per-tick form rounds n·h (µs) to the nearest µs: that is n·substep_us while the
+        # accumulated difference stays below half a µs
+        if abs(h_us - substep_us) * (n_ticks + 1) * per_tick >= 0.25:
+            return None
+        return cls(disk, substep_us, per_tick)
+
+    def window(self, k):
+        """(times µs, disk angles °) at tick ``k``'s ``per_tick + 1`` sub-step times: a fresh copy
+        of the times (they go to the camera) and a view of the angles."""
+        j0 = k * self.per_tick
+        base = self._base
+        if base is None or j0 < base or j0 + self.per_tick > base + self._span:
+            self._fill(j0)
+            base = j0
+        i = j0 - base
+        stop = i + self.per_tick + 1
+        return self._t_us[i:stop].copy(), self._angles[i:stop]
+
+    def _fill(self, j0):
+        j = np.arange(j0, j0 + self._span + 1, dtype=np.int64)
+        self._t_us = (j * self.substep_us).astype(float)
+        self._angles = np.asarray(self.disk.angle_deg(self._t_us * 1e-6), dtype=float)
+        self._base = j0
+
+
 class _Loop:
-    """State of one run; :meth:`tick` is the body of the 1 ms network operation."""
+    """State of one run; :meth:`tick` is the body of the 1 ms network operation.
+
+    The traces are written into preallocated arrays. Where the parts allow it, the per-tick work
+    is cut without changing a number:
+
+    * a pure disk (:func:`_pure_disk_types`) is asked for the tick's angle as a float (its fast
+      scalar form) and, with the project's dual-copter, for the camera's samples a block at a time
+      (:class:`_DiskOnSubstepGrid`);
+    * the project's :class:`plant.encoders.Encoder` is a fixed function of the angle, so the
+      tick-start readings are taken from the true angles after the run, in one call each; the
+      true seen horizon is wrapped then too.
+
+    Any other part (the tests' stand-ins, a stateful encoder) is called at each tick as before.
+    """
 
     def __init__(self, config, parts, progress):
+        from plant.encoders import Encoder
+
         self.config = config
         self.parts = parts
         self.progress = progress
@@ -712,16 +844,26 @@ class _Loop:
         self.k = 0
         self.readout_us = int(round(config.readout_latency_s * 1e6))
         self.u_applied = 0.0
-        self.queue = []  # (t_effective_us, u), in time order
+        self.queue = []  # (t_effective_us, u, t_issued_us), in time order
         self.last_error = None
         self.n_events = 0
         self.applied_delay_sum_us = 0.0
         self.applied_count = 0
-        self.rec = {name: np.full(n, np.nan) for name in ClosedLoopResult.TRACE_NAMES}
-        self.rec["t_s"] = np.arange(n) * (LOOP_PERIOD_US * 1e-6)
+        self.rec = rec = {name: np.full(n, np.nan) for name in ClosedLoopResult.TRACE_NAMES}
+        rec["t_s"] = np.arange(n) * (LOOP_PERIOD_US * 1e-6)
         self.report_every = max(1, n // 100)
         self.reference_is_exact = config.path == "encoder"
         self.observe_plant = getattr(parts.vision, "observe_plant", None)
+        self.scalar_disk = type(parts.disk) in _pure_disk_types()
+        self.grid = None
+        if parts.camera is not None and self.observe_plant is None:
+            self.grid = _DiskOnSubstepGrid.for_parts(parts.drone, parts.disk, n)
+        self.drone_encoder_after = type(parts.drone_encoder) is Encoder
+        self.disk_encoder_after = self.reference_is_exact or type(parts.disk_encoder) is Encoder
+        self._rolls = np.empty(self.grid.per_tick + 1) if self.grid is not None else None
+        self._drone_true, self._disk_true = rec["drone_true_deg"], rec["disk_true_deg"]
+        self._estimate, self._estimate_rate = rec["estimate_deg"], rec["estimate_rate_deg_s"]
+        self._command = rec["command_u"]
 
     def _disk_deg(self, t_s):
         return np.asarray(self.parts.disk.angle_deg(np.asarray(t_s, dtype=float)), dtype=float)
@@ -733,14 +875,14 @@ class _Loop:
         t_us = k * LOOP_PERIOD_US
         t_s = t_us * 1e-6
         drone_deg = float(parts.drone.roll_deg)
-        disk_deg = float(self._disk_deg(t_s))
-        rec = self.rec
-        rec["drone_true_deg"][k] = drone_deg
-        rec["disk_true_deg"][k] = disk_deg
-        rec["seen_true_deg"][k] = wrap_full(disk_deg - drone_deg)
-        rec["drone_encoder_deg"][k] = parts.drone_encoder.read(drone_deg)
-        # on the encoder path the "disk" is the reference itself, known exactly
-        rec["disk_encoder_deg"][k] = disk_deg if self.reference_is_exact else parts.disk_encoder.read(disk_deg)
+        disk_deg = float(parts.disk.angle_deg(t_s)) if self.scalar_disk else float(self._disk_deg(t_s))
+        self._drone_true[k] = drone_deg
+        self._disk_true[k] = disk_deg
+        # (seen_true_deg and the project's encoders' readings: in finish())
+        if not self.drone_encoder_after:
+            self.rec["drone_encoder_deg"][k] = parts.drone_encoder.read(drone_deg)
+        if not self.disk_encoder_after:
+            self.rec["disk_encoder_deg"][k] = parts.disk_encoder.read(disk_deg)
 
         # 1-2. the estimate available now, the controller, the command's way to the motors
         error, rate = parts.vision.read(t_us)
@@ -749,64 +891,120 @@ class _Loop:
         if self.last_error is None:
             u = 0.0
         else:
-            rec["estimate_deg"][k] = self.last_error[0]
-            if self.last_error[1] is not None:
-                rec["estimate_rate_deg_s"][k] = self.last_error[1]
-            u = parts.controller.command(*self.last_error)
-        rec["command_u"][k] = u
+            error, rate = self.last_error
+            self._estimate[k] = error
+            if rate is not None:
+                self._estimate_rate[k] = rate
+            u = parts.controller.command(error, rate)
+        self._command[k] = u
         self.queue.append((t_us + self.readout_us, u, t_us))
 
-        # 3. the plant one millisecond on
+        # 3-5. the plant one millisecond on; the camera's millisecond, handed to the vision
         t_end_us = t_us + LOOP_PERIOD_US
-        sample_t_s, sample_roll = self._advance_plant(t_us, t_end_us)
-        if self.observe_plant is not None:
-            self.observe_plant(sample_t_s, sample_roll)
-
-        # 4-5. the camera's millisecond, handed to the vision
         seen_end = None
-        if parts.camera is not None:
-            t_all_us = np.concatenate([[float(t_us)], np.rint(np.asarray(sample_t_s) * 1e6)])
-            t_all_us[-1] = float(t_end_us)
-            roll_all = np.concatenate([[drone_deg], np.asarray(sample_roll, dtype=float)])
-            seen_all = self._disk_deg(t_all_us * 1e-6) - roll_all
-            keep = np.concatenate([[True], np.diff(t_all_us) > 0])
-            events = parts.camera.events_until(t_all_us[keep], seen_all[keep])
+        if self.grid is not None:
+            rolls = self._rolls
+            rolls[0] = drone_deg
+            self._advance_plant(t_us, t_end_us, rolls)
+            t_cam_us, disk_cam = self.grid.window(k)
+            seen_cam = disk_cam - rolls
+            events = parts.camera.events_until(t_cam_us, seen_cam)
             self.n_events += len(events)
-            seen_end = float(seen_all[-1])
+            seen_end = float(seen_cam[-1])
         else:
-            from plant.events import empty_events
+            samples = self._samples_after(self._advance_plant(t_us, t_end_us), t_us)
+            if self.observe_plant is not None:
+                self.observe_plant(*samples)
+            if parts.camera is not None:
+                t_cam_us, seen_cam = self._camera_samples(t_us, t_end_us, drone_deg, samples)
+                events = parts.camera.events_until(t_cam_us, seen_cam)
+                self.n_events += len(events)
+                seen_end = float(seen_cam[-1])
+            else:
+                from plant.events import empty_events
 
-            events = empty_events()
+                events = empty_events()
         parts.vision.observe(events, t_end_us, seen_end)
 
         self.k += 1
         if self.progress is not None and (self.k % self.report_every == 0 or self.k == self.n):
             self.progress(self.k * LOOP_PERIOD_US * 1e-6, self.n * LOOP_PERIOD_US * 1e-6)
 
-    def _advance_plant(self, t_us, t_end_us):
-        """Step the drone from ``t_us`` to ``t_end_us``, switching u at the queued times."""
+    def _advance_plant(self, t_us, t_end_us, rolls=None):
+        """Step the drone from ``t_us`` to ``t_end_us``, switching u at the queued times.
+
+        Returns the ``(t_s, roll_deg)`` of each ``drone.step`` call, in order; or, given
+        ``rolls`` (the dual-copter on the grid), writes the roll after each sub-step into
+        ``rolls[1:]`` with ``drone.step_into`` and returns None.
+        """
         drone = self.parts.drone
-        times, rolls = [], []
+        queue = self.queue
+        pieces = []
+        pos = 1
         cursor = t_us
-        while self.queue and self.queue[0][0] < t_end_us:
-            t_eff, u_new, t_issued = self.queue.pop(0)
-            t_eff = max(t_eff, cursor)
+        while queue and queue[0][0] < t_end_us:
+            t_eff, u_new, t_issued = queue.pop(0)
+            if t_eff < cursor:
+                t_eff = cursor
             if t_eff > cursor:
-                ts, rs = drone.step(self.u_applied, duration_s=(t_eff - cursor) * 1e-6)
-                times.append(np.atleast_1d(ts))
-                rolls.append(np.atleast_1d(rs))
+                if rolls is None:
+                    pieces.append(drone.step(self.u_applied, duration_s=(t_eff - cursor) * 1e-6))
+                else:
+                    pos += drone.step_into(self.u_applied, (t_eff - cursor) * 1e-6, rolls, pos)
                 cursor = t_eff
             self.u_applied = u_new
             self.applied_delay_sum_us += t_eff - t_issued
             self.applied_count += 1
         if t_end_us > cursor:
-            ts, rs = drone.step(self.u_applied, duration_s=(t_end_us - cursor) * 1e-6)
-            times.append(np.atleast_1d(ts))
-            rolls.append(np.atleast_1d(rs))
-        t_cat = np.concatenate(times).astype(float)
-        r_cat = np.concatenate(rolls).astype(float)
+            if rolls is None:
+                pieces.append(drone.step(self.u_applied, duration_s=(t_end_us - cursor) * 1e-6))
+            else:
+                pos += drone.step_into(self.u_applied, (t_end_us - cursor) * 1e-6, rolls, pos)
+        if rolls is None:
+            return pieces
+        if pos != len(rolls):
+            raise RuntimeError(f"run_closed_loop: the plant gave {pos - 1} sub-steps in the tick at {t_us} µs, "
+                               f"expected {len(rolls) - 1}")
+        return None
+
+    @staticmethod
+    def _samples_after(pieces, t_us):
+        """The plant's samples in (t_us, t_end]: the pieces joined, a start sample dropped."""
+        t_cat = np.concatenate([np.atleast_1d(ts) for ts, _ in pieces]).astype(float)
+        r_cat = np.concatenate([np.atleast_1d(rs) for _, rs in pieces]).astype(float)
         later = t_cat > t_us * 1e-6 + 1e-9  # drop a start sample if the plant returns one
         return t_cat[later], r_cat[later]
+
+    def _camera_samples(self, t_us, t_end_us, drone_deg, samples):
+        """The camera's (times µs, seen horizon °) of the millisecond, from any plant's samples."""
+        sample_t_s, sample_roll = samples
+        t_all_us = np.concatenate([[float(t_us)], np.rint(np.asarray(sample_t_s) * 1e6)])
+        t_all_us[-1] = float(t_end_us)
+        roll_all = np.concatenate([[drone_deg], np.asarray(sample_roll, dtype=float)])
+        seen_all = self._disk_deg(t_all_us * 1e-6) - roll_all
+        keep = np.concatenate([[True], np.diff(t_all_us) > 0])
+        return t_all_us[keep], seen_all[keep]
+
+    def finish(self):
+        """Fill the traces left for after the run (wrapped seen horizon, the project's encoders)."""
+        rec = self.rec
+        rec["seen_true_deg"][:] = wrap_full(rec["disk_true_deg"] - rec["drone_true_deg"])
+        if self.drone_encoder_after:
+            rec["drone_encoder_deg"][:] = self.parts.drone_encoder.read(rec["drone_true_deg"])
+        if self.reference_is_exact:
+            # on the encoder path the "disk" is the reference itself, known exactly
+            rec["disk_encoder_deg"][:] = rec["disk_true_deg"]
+        elif self.disk_encoder_after:
+            rec["disk_encoder_deg"][:] = self.parts.disk_encoder.read(rec["disk_true_deg"])
+
+
+def _clock_with_period(network, period_s):
+    """A clock of ``network``'s objects whose step is ``period_s`` (the first by name), or None."""
+    for obj in sorted(network.objects, key=lambda obj: obj.name):
+        clock = getattr(obj, "clock", None)
+        if clock is not None and float(clock.dt_) == period_s:
+            return clock
+    return None
 
 
 def _estimate_delay_ms(result, max_shift_ms=50):
@@ -854,7 +1052,7 @@ def run_closed_loop(config, progress=None, parts=None):
     """
     import brian2 as b2
 
-    from models.brian_setup import configure_brian
+    from models.brian_setup import collector_frozen, configure_brian
 
     if not isinstance(config, ClosedLoopConfig):
         raise ClosedLoopConfigError(f"run_closed_loop.config: must be a ClosedLoopConfig (got {type(config).__name__})")
@@ -872,16 +1070,28 @@ def run_closed_loop(config, progress=None, parts=None):
             network.add(*[obj for obj in other.objects if obj not in network.objects])
     else:
         network = b2.Network()
-    operation = b2.NetworkOperation(loop.tick, dt=LOOP_PERIOD_US * b2.us, when="start", name="closed_loop_tick")
+    # The operation runs on a clock of the network with the loop's period where there is one (the
+    # compiled vision's engine): Brian2 then steps one clock instead of two in step (same times,
+    # same order of the operations, a third of its per-step cost).
+    period = LOOP_PERIOD_US * b2.us
+    clock = _clock_with_period(network, float(period))
+    if clock is None:
+        operation = b2.NetworkOperation(loop.tick, dt=period, when="start", name="closed_loop_tick")
+    else:
+        operation = b2.NetworkOperation(loop.tick, clock=clock, when="start", name="closed_loop_tick")
     network.add(operation)
     wall0 = time.perf_counter()
     try:
-        network.run(config.n_ticks * LOOP_PERIOD_US * b2.us)
+        # the objects alive now (the network, the camera's state, ...) stay out of the cyclic
+        # collector's passes during the run, Brian2's gc.collect() at its start included
+        with collector_frozen():
+            network.run(config.n_ticks * LOOP_PERIOD_US * b2.us)
     finally:
         network.remove(operation)
-    wall = time.perf_counter() - wall0
     if loop.k != loop.n:
         raise RuntimeError(f"run_closed_loop: the loop ran {loop.k} of {loop.n} ticks")
+    loop.finish()
+    wall = time.perf_counter() - wall0
     rec = loop.rec
     result = ClosedLoopResult(config=config, n_events=loop.n_events, wall_s=wall, **rec)
     latencies = dict(parts.vision.latencies())

@@ -4,8 +4,15 @@ Every disk has ``angle_deg(t_s)`` and ``rate_deg_s(t_s)``, vectorised: a scalar 
 float, an array of times an array. Angles are unwrapped (the disk turns through many turns).
 Before ``t = 0`` every disk rests at its initial angle (except a :class:`FunctionDisk`, which is
 what its function says).
+
+A scalar time (a Python ``int`` or ``float``) is evaluated in plain Python floats, about twenty
+times faster than through NumPy's 0-d arrays (the closed loop asks once per millisecond), with the
+same operations in the same order: NumPy's scalar arithmetic and power are the C library's, as
+Python's, so both give the same bits (``tests/test_disk.py`` checks it). Arrays keep the NumPy
+form, whose vectorised ``**`` may round differently in the last bit.
 """
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -22,6 +29,22 @@ _DEFAULT = RigParameters()
 def _as_output(values, t_s):
     """Return a float for a scalar time, else the array."""
     return float(values) if np.ndim(t_s) == 0 else values
+
+
+def _is_scalar(t_s):
+    """True for a plain Python number (``bool`` excluded), the input of the fast scalar form."""
+    return isinstance(t_s, (float, int)) and not isinstance(t_s, bool)
+
+
+def _maximum(a, b):
+    """``numpy.maximum`` of two floats (``a`` when ``a >= b``, signed zeros included)."""
+    return a if a >= b else b
+
+
+def _clip01(x):
+    """``numpy.clip(x, 0.0, 1.0)`` of a float, as NumPy orders its two comparisons."""
+    x = x if x > 0.0 else 0.0
+    return x if x < 1.0 else 1.0
 
 
 def _check_finite(owner, name, value):
@@ -59,6 +82,8 @@ class ConstantSpeedDisk:
 
     def angle_deg(self, t_s):
         """Disk angle at times ``t_s`` (s), deg."""
+        if _is_scalar(t_s):
+            return self._angle_scalar(float(t_s))
         t = np.asarray(t_s, dtype=float)
         v, T = self.speed_deg_s, self.spin_up_s
         if T == 0:
@@ -71,6 +96,8 @@ class ConstantSpeedDisk:
 
     def rate_deg_s(self, t_s):
         """Disk rate at times ``t_s`` (s), deg/s."""
+        if _is_scalar(t_s):
+            return self._rate_scalar(float(t_s))
         t = np.asarray(t_s, dtype=float)
         v, T = self.speed_deg_s, self.spin_up_s
         if T == 0:
@@ -79,6 +106,23 @@ class ConstantSpeedDisk:
             x = np.clip(t / T, 0.0, 1.0)
             rate = v * (3.0 * x ** 2 - 2.0 * x ** 3)
         return _as_output(np.asarray(rate, dtype=float), t_s)
+
+    def _angle_scalar(self, t):
+        """:meth:`angle_deg` at one time ``t`` (s, float), in Python floats (same operations)."""
+        v, T = self.speed_deg_s, self.spin_up_s
+        if T == 0:
+            return self.angle0_deg + v * _maximum(t, 0.0)
+        x = _clip01(t / T)
+        ramp = v * T * (x ** 3 - 0.5 * x ** 4)
+        return self.angle0_deg + (ramp + v * _maximum(t - T, 0.0))
+
+    def _rate_scalar(self, t):
+        """:meth:`rate_deg_s` at one time ``t`` (s, float), in Python floats (same operations)."""
+        v, T = self.speed_deg_s, self.spin_up_s
+        if T == 0:
+            return v if t >= 0.0 else 0.0
+        x = _clip01(t / T)
+        return v * (3.0 * x ** 2 - 2.0 * x ** 3)
 
 
 @dataclass(frozen=True)
@@ -141,6 +185,19 @@ class HandTurnsDisk:
         targets = np.array([m.target_deg for m in turns], dtype=float)
         self._froms = np.concatenate([[self.angle0_deg], targets[:-1]]) if turns else np.array([])
         self._targets = targets
+        # the same numbers as Python floats, for the scalar form
+        self._start_list = self._starts.tolist()
+        self._turn_list = list(zip(self._starts.tolist(), self._durations.tolist(), self._froms.tolist(),
+                                   targets.tolist()))
+
+    def _scalar_phase(self, t):
+        """The last turn started at ``t`` (s, float) and its phase s, or None before the first."""
+        idx = bisect.bisect_right(self._start_list, t) - 1
+        if idx < 0:
+            return None
+        start, duration, start_deg, target_deg = self._turn_list[idx]
+        s = _clip01((t - start) / duration)
+        return s, duration, start_deg, target_deg
 
     def _segment(self, t):
         """Index of the last turn started at each time (−1 before the first) and its phase s."""
@@ -151,6 +208,12 @@ class HandTurnsDisk:
 
     def angle_deg(self, t_s):
         """Disk angle at times ``t_s`` (s), deg."""
+        if _is_scalar(t_s):
+            phase = self._scalar_phase(float(t_s))
+            if phase is None:
+                return self.angle0_deg
+            s, _, start_deg, target_deg = phase
+            return start_deg + (target_deg - start_deg) * (s ** 3 * (10.0 - 15.0 * s + 6.0 * s ** 2))
         t = np.asarray(t_s, dtype=float)
         if not self.moves:
             return _as_output(np.full(t.shape, self.angle0_deg), t_s)
@@ -161,6 +224,12 @@ class HandTurnsDisk:
 
     def rate_deg_s(self, t_s):
         """Disk rate at times ``t_s`` (s), deg/s."""
+        if _is_scalar(t_s):
+            phase = self._scalar_phase(float(t_s))
+            if phase is None:
+                return 0.0
+            s, duration, start_deg, target_deg = phase
+            return (target_deg - start_deg) * (30.0 * s ** 2 * (1.0 - s) ** 2 / duration)
         t = np.asarray(t_s, dtype=float)
         if not self.moves:
             return _as_output(np.zeros(t.shape), t_s)

@@ -14,10 +14,17 @@ Model (all constants in :class:`plant.rig.RigParameters`):
   horizontal; at roll θ the mass sits at ``L (cos θ, sin θ)``, so gravity pulls the roll
   negative with ``−m g L cos θ``; the drone's own centre of mass is on the axis). Integrated by the explicit midpoint rule (RK2) at the fixed
   sub-step (50 µs). The roll is unbounded (the rig turns through 360°).
+
+Speed: one call of :meth:`DualCopter.step` is one call of a compiled kernel
+(:func:`_integrate`, Numba, no ``fastmath``) that takes the command into the dead-time line
+(Eq. 2 and its saturation, as :func:`plant.thrust.motor_thrust_commands`) and integrates the
+sub-steps; its arithmetic is the same, operation for operation, as the plain-Python form it
+replaced (kept as ``tests/dualcopter_reference.py``; the tests compare them bit for bit), and its
+``cos`` is the C library's, as Python's ``math.cos``. Without Numba the kernel runs as plain
+Python.
 """
 
 import math
-from collections import deque
 
 import numpy as np
 
@@ -25,7 +32,125 @@ from plant.errors import ParameterError
 from plant.rig import RigParameters
 from plant.thrust import motor_thrust_commands
 
+try:  # Numba is a dependency (setup.cfg); without it the same kernel runs uncompiled.
+    from numba import njit
+except ImportError:  # pragma: no cover - exercised only where numba is absent
+    def njit(*args, **kwargs):
+        """Stand-in for :func:`numba.njit`: return the function unchanged."""
+        if len(args) == 1 and callable(args[0]) and not kwargs:
+            return args[0]
+        return lambda function: function
+
 __all__ = ["DualCopter", "measure_command_step_delay"]
+
+_RAD_TO_DEG = 180.0 / math.pi
+
+# Layout of DualCopter._store, the one float64 array the kernel reads and updates (one array
+# argument keeps the compiled call cheap): constants fixed at construction, the integrator's and
+# the motors' state, the counters (whole numbers, exact as floats), then the dead-time line, a
+# ring of entries (sub-step at which it reaches the motors, saturated u, thrust commands of motor
+# A and B) in arrival order.
+(_H, _DECAY, _DECAY_HALF, _K_UNIT, _IMBALANCE, _DRAG_B, _DRAG_C, _GRAV, _INV_J, _U_MIN, _U_MAX,
+ _BIAS, _BASELINE, _TOP, _PER, _DEAD,
+ _THETA, _OMEGA, _THRUST_A, _THRUST_B, _CMD_A, _CMD_B, _U_APPLIED,
+ _N, _HEAD, _COUNT, _CAPACITY, _LINE) = range(28)
+_ENTRY = 4  # values per line entry: arrival, u, T_A command, T_B command
+
+
+@njit(cache=True)
+def _integrate(u, n_sub, store, rolls, start):  # pragma: no cover - compiled
+    """Enqueue ``u``, integrate ``n_sub`` sub-steps; the roll (deg) after each goes to
+    ``rolls[start + j]``. ``store`` is updated in place; returns the sub-step index at the start."""
+    c = store
+    # --- the command into the dead-time line (Eq. 2 with its saturation, plant.thrust) ---
+    u_max, u_min = c[_U_MAX], c[_U_MIN]
+    u_sat = u_max if u > u_max else u_min if u < u_min else u
+    half = u_sat / 2.0 + c[_BIAS]
+    t_a = c[_BASELINE] + half
+    t_b = c[_BASELINE] - half
+    top = c[_TOP]
+    # min(max(x, 0.0), top) as Python's builtins: max keeps its first argument unless the second is
+    # larger, min unless the second is smaller
+    t_a = 0.0 if 0.0 > t_a else t_a
+    t_a = top if top < t_a else t_a
+    t_b = 0.0 if 0.0 > t_b else t_b
+    t_b = top if top < t_b else t_b
+    u_line = t_a - t_b - 2.0 * c[_BIAS]
+    n0 = int(c[_N])
+    per = int(c[_PER])
+    tick = -(-n0 // per) * per  # the next command tick at or after now
+    arrival = float(tick + int(c[_DEAD]))
+    capacity = int(c[_CAPACITY])
+    head, count = int(c[_HEAD]), int(c[_COUNT])
+    last = _LINE + _ENTRY * ((head + count - 1) % capacity)
+    if count > 0 and c[last] == arrival:
+        slot = last  # a newer command within the same period replaces the older
+    else:
+        if count == capacity:
+            raise RuntimeError("DualCopter: the dead-time line overflowed")
+        slot = _LINE + _ENTRY * ((head + count) % capacity)
+        count += 1
+    c[slot] = arrival
+    c[slot + 1] = u_line
+    c[slot + 2] = t_a
+    c[slot + 3] = t_b
+    # --- the sub-steps (explicit midpoint rule; the motors' lag solved exactly) ---
+    h = c[_H]
+    decay, decay_half = c[_DECAY], c[_DECAY_HALF]
+    k_unit, imbalance = c[_K_UNIT], c[_IMBALANCE]
+    drag_b, drag_c = c[_DRAG_B], c[_DRAG_C]
+    grav, inv_j = c[_GRAV], c[_INV_J]
+    theta, omega = c[_THETA], c[_OMEGA]
+    thrust_a, thrust_b = c[_THRUST_A], c[_THRUST_B]
+    cmd_a, cmd_b = c[_CMD_A], c[_CMD_B]
+    u_applied = c[_U_APPLIED]
+    half_h = 0.5 * h
+    for j in range(n_sub):
+        i = n0 + j
+        while count > 0 and c[_LINE + _ENTRY * head] <= i:
+            entry = _LINE + _ENTRY * head
+            u_applied, cmd_a, cmd_b = c[entry + 1], c[entry + 2], c[entry + 3]
+            head = (head + 1) % capacity
+            count -= 1
+        diff_cmd = cmd_a - cmd_b - imbalance
+        diff0 = thrust_a - thrust_b - imbalance
+        diff_half = diff_cmd + (diff0 - diff_cmd) * decay_half
+        acc1 = (k_unit * diff0 - drag_b * omega - drag_c * omega * abs(omega) - grav * math.cos(theta)) * inv_j
+        theta_m = theta + half_h * omega
+        omega_m = omega + half_h * acc1
+        acc2 = (k_unit * diff_half - drag_b * omega_m - drag_c * omega_m * abs(omega_m)
+                - grav * math.cos(theta_m)) * inv_j
+        theta += h * omega_m
+        omega += h * acc2
+        thrust_a = cmd_a + (thrust_a - cmd_a) * decay
+        thrust_b = cmd_b + (thrust_b - cmd_b) * decay
+        rolls[start + j] = theta * _RAD_TO_DEG
+    c[_THETA], c[_OMEGA] = theta, omega
+    c[_THRUST_A], c[_THRUST_B] = thrust_a, thrust_b
+    c[_CMD_A], c[_CMD_B] = cmd_a, cmd_b
+    c[_U_APPLIED] = u_applied
+    c[_N] = float(n0 + n_sub)
+    c[_HEAD], c[_COUNT] = float(head), float(count)
+    return n0
+
+
+@njit(cache=True)
+def _step_samples(u, n_sub, store):  # pragma: no cover - compiled
+    """:func:`_integrate` with its samples: a fresh (2, n_sub + 1) array of times (s) and rolls
+    (deg), the start included."""
+    out = np.empty((2, n_sub + 1))
+    out[1, 0] = store[_THETA] * _RAD_TO_DEG
+    n0 = _integrate(u, n_sub, store, out[1], 1)
+    h = store[_H]
+    for j in range(n_sub + 1):
+        out[0, j] = float(n0 + j) * h
+    return out
+
+
+@njit(cache=True)
+def _step_into(u, n_sub, store, rolls, start):  # pragma: no cover - compiled
+    """:func:`_integrate` writing only the rolls after each sub-step into ``rolls[start:]``."""
+    _integrate(u, n_sub, store, rolls, start)
 
 
 class DualCopter:
@@ -60,58 +185,71 @@ class DualCopter:
             raise ParameterError(
                 f"DualCopter.extra_mass_kg: must be in [0, {params.extra_mass_max_kg}] kg (got {extra_mass_kg!r})")
         self.extra_mass_kg = float(extra_mass_kg)
-        self._h = params.substep_s
+        self._h = h = params.substep_s
         self._substeps_per_command = params.substeps_per_command
         self._dead_substeps = params.dead_time_periods * self._substeps_per_command
-        self._decay = math.exp(-self._h / params.motor_time_constant_s)
-        self._decay_half = math.exp(-0.5 * self._h / params.motor_time_constant_s)
         inertia = params.inertia_kg_m2 + self.extra_mass_kg * params.arm_length_m ** 2
-        self._inv_inertia = 1.0 / inertia
-        self._torque_per_unit = params.torque_per_thrust_unit_n_m
-        self._imbalance_units = params.imbalance_thrust_units
-        self._drag_b = params.drag_linear_n_m_s
-        self._drag_c = params.drag_quadratic_n_m_s2
-        self._gravity_torque = self.extra_mass_kg * params.gravity_m_s2 * params.arm_length_m
-        self._theta = math.radians(roll0_deg)
-        self._omega = math.radians(rate0_deg_s)
-        self._n = 0  # sub-steps done; time = n · h (no drift)
+        # the line holds at most one entry per command tick up to the dead time ahead, plus the
+        # one a newer command may replace
+        capacity = params.dead_time_periods + 2
+        store = np.zeros(_LINE + _ENTRY * capacity)
+        store[_H] = h
+        store[_DECAY] = math.exp(-h / params.motor_time_constant_s)
+        store[_DECAY_HALF] = math.exp(-0.5 * h / params.motor_time_constant_s)
+        store[_K_UNIT] = params.torque_per_thrust_unit_n_m
+        store[_IMBALANCE] = params.imbalance_thrust_units
+        store[_DRAG_B] = params.drag_linear_n_m_s
+        store[_DRAG_C] = params.drag_quadratic_n_m_s2
+        store[_GRAV] = self.extra_mass_kg * params.gravity_m_s2 * params.arm_length_m
+        store[_INV_J] = 1.0 / inertia
+        store[_U_MIN], store[_U_MAX] = params.u_min, params.u_max
+        store[_BIAS] = params.thrust_bias_units
+        store[_BASELINE] = params.thrust_baseline_units
+        store[_TOP] = params.thrust_max_units
+        store[_PER] = self._substeps_per_command
+        store[_DEAD] = self._dead_substeps
         t_a, t_b = motor_thrust_commands(0.0, params)
-        self._thrust_a = self._cmd_a = t_a
-        self._thrust_b = self._cmd_b = t_b
-        self._u_applied = 0.0
-        self._line = deque()  # (sub-step index at which it reaches the motors, u, T_A cmd, T_B cmd)
-        self._offsets = {}
+        store[_THETA] = math.radians(roll0_deg)
+        store[_OMEGA] = math.radians(rate0_deg_s)
+        store[_THRUST_A] = store[_CMD_A] = t_a
+        store[_THRUST_B] = store[_CMD_B] = t_b
+        store[_U_APPLIED] = 0.0
+        store[_N] = 0.0  # sub-steps done; time = n · h (no drift)
+        store[_CAPACITY] = capacity
+        self._store = store
+        self._substeps_of = {}  # duration_s -> whole number of sub-steps, checked once
+        self._buffer_checked = None  # the last roll_out of step_into found fit
 
     # --- state ---------------------------------------------------------------------------------
     @property
     def roll_deg(self):
         """Roll angle, deg (unwrapped)."""
-        return math.degrees(self._theta)
+        return math.degrees(self._store[_THETA])
 
     @property
     def rate_deg_s(self):
         """Roll rate, deg/s."""
-        return math.degrees(self._omega)
+        return math.degrees(self._store[_OMEGA])
 
     @property
     def time_s(self):
         """Simulated time, s."""
-        return self._n * self._h
+        return int(self._store[_N]) * self._h
 
     @property
     def thrusts_n(self):
         """The two motors' actual thrusts (A, B), N."""
         k = self.params.newton_per_thrust_unit
-        return self._thrust_a * k, self._thrust_b * k
+        return float(self._store[_THRUST_A]) * k, float(self._store[_THRUST_B]) * k
 
     @property
     def applied_command(self):
         """The (saturated) controller output now reaching the motors, thrust units."""
-        return self._u_applied
+        return float(self._store[_U_APPLIED])
 
     def angular_momentum(self):
         """Angular momentum about the roll axis, kg m²/s."""
-        return self._omega / self._inv_inertia
+        return float(self._store[_OMEGA]) / float(self._store[_INV_J])
 
     # --- dynamics ------------------------------------------------------------------------------
     def step(self, u, duration_s=1e-3):
@@ -137,69 +275,72 @@ class DualCopter:
         plant.errors.ParameterError
             If ``u`` is not finite or ``duration_s`` is not a positive whole number of sub-steps.
         """
+        u, n_sub = self._checked(u, duration_s)
+        out = _step_samples(u, n_sub, self._store)
+        return out[0], out[1]
+
+    def step_into(self, u, duration_s, roll_out, start=0):
+        """:meth:`step` without the sample arrays: the roll after each sub-step goes into ``roll_out``.
+
+        For callers that gather many steps' samples in one buffer (the closed loop).
+
+        Parameters
+        ----------
+        u : float
+            Controller output, thrust units (as :meth:`step`).
+        duration_s : float
+            How long to hold it, s: a whole number ``n`` of sub-steps.
+        roll_out : numpy.ndarray
+            One-dimensional, contiguous float64 array; ``roll_out[start:start + n]`` receives the
+            roll angle (deg) at the end of each sub-step (the values ``step`` returns after its
+            first, bit for bit).
+        start : int, optional
+            Where the first value goes.
+
+        Returns
+        -------
+        int
+            ``n``, the number of sub-steps (values written).
+
+        Raises
+        ------
+        plant.errors.ParameterError
+            As :meth:`step`, or if ``roll_out`` has no room for the ``n`` values.
+        """
+        u, n_sub = self._checked(u, duration_s)
+        start = int(start)
+        if roll_out is not self._buffer_checked:  # (a caller passes the same buffer again and again)
+            if not (isinstance(roll_out, np.ndarray) and roll_out.dtype == np.float64 and roll_out.ndim == 1
+                    and roll_out.flags.c_contiguous and roll_out.flags.writeable):
+                raise ParameterError("DualCopter.step_into: roll_out must be a writeable, contiguous 1-D float64 "
+                                     f"array (got {type(roll_out).__name__} {getattr(roll_out, 'dtype', '')})")
+            self._buffer_checked = roll_out
+        if start < 0 or start + n_sub > len(roll_out):
+            raise ParameterError(f"DualCopter.step_into: roll_out[{start}:{start + n_sub}] is outside its "
+                                 f"{len(roll_out)} values")
+        _step_into(u, n_sub, self._store, roll_out, start)
+        return n_sub
+
+    def _checked(self, u, duration_s):
+        """``u`` as a finite float and ``duration_s`` as a whole number of sub-steps, or raise."""
         u = float(u)
         if not math.isfinite(u):
             raise ParameterError(f"DualCopter.step: u must be finite (got {u!r})")
-        h = self._h
-        count = duration_s / h
-        n_sub = int(round(count))
-        if n_sub < 1 or abs(count - n_sub) > 1e-6 * max(1.0, count):
-            raise ParameterError(
-                f"DualCopter.step: duration_s must be a positive multiple of the sub-step {h!r} s "
-                f"(got {duration_s!r})")
-        self._enqueue(u)
-        n0 = self._n
-        line = self._line
-        theta, omega = self._theta, self._omega
-        thrust_a, thrust_b = self._thrust_a, self._thrust_b
-        cmd_a, cmd_b = self._cmd_a, self._cmd_b
-        decay, decay_half = self._decay, self._decay_half
-        k_unit, imbalance = self._torque_per_unit, self._imbalance_units
-        drag_b, drag_c = self._drag_b, self._drag_c
-        grav, inv_j = self._gravity_torque, self._inv_inertia
-        cos = math.cos
-        half_h = 0.5 * h
-        rolls = [theta]
-        append = rolls.append
-        for i in range(n0, n0 + n_sub):
-            while line and line[0][0] <= i:
-                _, self._u_applied, cmd_a, cmd_b = line.popleft()
-            diff_cmd = cmd_a - cmd_b - imbalance
-            diff0 = thrust_a - thrust_b - imbalance
-            diff_half = diff_cmd + (diff0 - diff_cmd) * decay_half
-            acc1 = (k_unit * diff0 - drag_b * omega - drag_c * omega * abs(omega) - grav * cos(theta)) * inv_j
-            theta_m = theta + half_h * omega
-            omega_m = omega + half_h * acc1
-            acc2 = (k_unit * diff_half - drag_b * omega_m - drag_c * omega_m * abs(omega_m)
-                    - grav * cos(theta_m)) * inv_j
-            theta += h * omega_m
-            omega += h * acc2
-            thrust_a = cmd_a + (thrust_a - cmd_a) * decay
-            thrust_b = cmd_b + (thrust_b - cmd_b) * decay
-            append(theta)
-        self._theta, self._omega = theta, omega
-        self._thrust_a, self._thrust_b = thrust_a, thrust_b
-        self._cmd_a, self._cmd_b = cmd_a, cmd_b
-        self._n = n0 + n_sub
-        offsets = self._offsets.get(n_sub)
-        if offsets is None:
-            offsets = self._offsets[n_sub] = np.arange(n_sub + 1, dtype=float)
-        t_s = (offsets + n0) * h
-        roll_deg = np.array(rolls) * (180.0 / math.pi)
-        return t_s, roll_deg
-
-    def _enqueue(self, u):
-        """Put the command into the dead-time line, taken at the next command-period tick."""
-        per = self._substeps_per_command
-        tick = -(-self._n // per) * per  # next tick at or after now
-        arrival = tick + self._dead_substeps
-        t_a, t_b = motor_thrust_commands(u, self.params)
-        u_sat = t_a - t_b - 2.0 * self.params.thrust_bias_units
-        entry = (arrival, u_sat, t_a, t_b)
-        if self._line and self._line[-1][0] == arrival:
-            self._line[-1] = entry  # a newer command within the same period replaces the older
-        else:
-            self._line.append(entry)
+        try:
+            n_sub = self._substeps_of.get(duration_s)
+        except TypeError:  # an unhashable duration (a 0-d array): checked every time
+            n_sub = None
+        if n_sub is None:
+            h = self._h
+            count = duration_s / h
+            n_sub = int(round(count))
+            if n_sub < 1 or abs(count - n_sub) > 1e-6 * max(1.0, count):
+                raise ParameterError(
+                    f"DualCopter.step: duration_s must be a positive multiple of the sub-step {h!r} s "
+                    f"(got {duration_s!r})")
+            if len(self._substeps_of) < 64 and isinstance(duration_s, float):  # the few a caller uses
+                self._substeps_of[duration_s] = n_sub
+        return u, n_sub
 
 
 def measure_command_step_delay(params=None, u_step=1000.0, settle_s=0.05, duration_s=0.4):
