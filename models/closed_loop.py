@@ -49,6 +49,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 import numpy as np
 
 from models.controller_cpu import RATE_WINDOW_S
+from models.errors import ModelError
 from plant.angles import axial_difference, full_difference, wrap_full
 
 __all__ = [
@@ -117,7 +118,7 @@ SNN_RATE_SPAN_MS = 10
 LOOP_PERIOD_US = 1000
 
 
-class ClosedLoopConfigError(ValueError):
+class ClosedLoopConfigError(ModelError, ValueError):
     """A closed-loop setting is outside its valid range; the message names it, its value and the limit."""
 
 
