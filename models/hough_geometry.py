@@ -32,10 +32,20 @@ The three angle layers (read-out, clean-up, memory) are indexed by the line's an
 angle neuron ``m`` stands for ``φ_m = -90° + m · 180° / n_theta``, so the paper's "spiking index
 linearly mapped to (-90°, 90°)" is :func:`angle_index_to_deg`, and the output already follows the
 project's convention. Hough column ``k`` feeds angle neuron :func:`angle_index_of_theta_index` ``(k)``.
+
+Clean-up rules
+--------------
+Two rules pick one angle per step (``HoughParameters.cleanup_rule`` in :mod:`models.hough_snn`):
+the **ruler** (:func:`cleanup_connections`, the paper's size: 90 clean-up neurons), a strict order
+among the read-out neurons that fired (:func:`cleanup_priority_rank`), and the **evidence** rule
+(:func:`evidence_cleanup_connections`, :func:`evidence_memory_connections`), the angle with the
+most votes from the Hough spikes and the read-out spikes near it over the last few steps, the ruler
+among equals.
 """
 
 import numpy as np
 
+from models.errors import ModelError
 from plant.angles import wrap_axial
 
 __all__ = [
@@ -53,6 +63,10 @@ __all__ = [
     "cleanup_priority_rank",
     "cleanup_connections",
     "memory_connections",
+    "HoughGeometryError",
+    "evidence_levels",
+    "evidence_cleanup_connections",
+    "evidence_memory_connections",
     "doubled_angle_mean",
     "doubled_angle_moving_average",
 ]
@@ -300,3 +314,166 @@ def doubled_angle_moving_average(angle_deg, window=200, stride=20):
     n = cum_n[ends] - cum_n[starts]
     mean = wrap_axial(0.5 * np.rad2deg(np.arctan2(s, c)))
     return np.where(n > 0, mean, np.nan)
+
+
+class HoughGeometryError(ModelError, ValueError):
+    """A connection rule asked for an impossible layout; the message names the function, the
+    quantities, their values and the limits."""
+
+
+def evidence_levels(half_width, window_steps, inner_half_width=-1):
+    """Levels of the evidence clean-up: the most votes a candidate can get from one spike per angle and step.
+
+    Each of the last ``window_steps`` steps gives 1 vote per active angle within ``half_width``
+    and 1 more within ``inner_half_width`` (-1: none): ``(2·half_width + 1 + 2·inner_half_width + 1)
+    · window_steps``. Counts above it (several r bins of one θ in the newest step) all sit on the
+    top level, where the ruler (:func:`cleanup_priority_rank`) decides.
+    """
+    inner = 2 * int(inner_half_width) + 1 if int(inner_half_width) >= 0 else 0
+    return (2 * int(half_width) + 1 + inner) * int(window_steps)
+
+
+def _window(n_theta, half_width, inner_half_width=-1):
+    """(candidate, neighbour, votes) for ``neighbour = (m + d) mod n``, ``|d| <= half_width``.
+
+    Axial angles wrap. A neighbour gives 1 vote, 2 within ``inner_half_width``.
+    """
+    d = np.arange(-int(half_width), int(half_width) + 1)
+    m, d = np.meshgrid(np.arange(int(n_theta)), d, indexing="ij")
+    votes = 1.0 + (np.abs(d) <= int(inner_half_width))
+    return m.ravel(), ((m + d) % int(n_theta)).ravel(), votes.ravel()
+
+
+def evidence_cleanup_connections(n_theta=90, n_r=40, half_width=4, window_steps=6, inner_half_width=2,
+                                 excitation=1.0, inhibition=1.0):
+    """Connections of the evidence clean-up: the angle with the most votes near it wins, one per step.
+
+    Layers (indices within each):
+
+    * **history**, ``(window_steps - 1) · n_theta``: row 0 is the read-out (an angle's Hough column
+      fired one step before), row ``d`` a copy of row ``d - 1`` one step later (``d`` = 1 ..
+      ``window_steps - 2``), so row ``d`` holds the read-out of ``d`` steps before;
+    * **awake**, 1 neuron: fires from the first input event on and then every step (self-excitation),
+      the constant that sets the levels' thresholds;
+    * **levels**, ``L · n_theta`` (``L`` = :func:`evidence_levels`), neuron ``m·L + (l - 1)``
+      (an angle's levels side by side, so that its votes reach one place): fires when the votes
+      ``V_m`` for angle ``m`` are at least ``l``. ``V_m`` counts the Hough spikes of the newest
+      step in the θ columns of angles ``m - half_width .. m + half_width`` (all r) plus the history
+      spikes of those angles (one per angle and older step), each twice from the angles within
+      ``inner_half_width``. With a unit threshold of 0.5 the level gets the votes as weights (1 or
+      2) and ``-(l - 1)`` from *awake*: ``V_m - (l - 1) > 0.5  ⟺  V_m >= l``;
+    * **winners** (the clean-up), ``L · n_theta``, neuron ``(l - 1)·n_theta + m`` (one level's
+      angles side by side, so that a level's inhibition stays in one place): winner ``(l, m)``
+      gets ``+excitation`` from level ``(l, m)``, ``-inhibition`` from every level ``(l + 1, j)``
+      (any ``j``: someone has more votes) and from every level ``(l, j)`` of a better rank ``j``
+      (:func:`cleanup_priority_rank`, ties). Exactly one winner fires in a step in which any angle
+      has a vote: the angle with the most votes, the best-ranked among equals; its angle is
+      ``index mod n_theta``;
+    * **any**, 1 neuron: ``+1`` from every level ``(1, j)``, so it fires in the step in which a
+      winner fires (a winner exists exactly when some angle has a vote); it tells the memory to
+      drop the stored angle, so that the memory hears one neuron per angle, not every winner.
+
+    Votes over ±half_width angles make the centre of the run of active angles win (every angle of a
+    line's cluster fires about equally often, the centre has the most active neighbours); the
+    second vote from ±inner_half_width decides among the candidates whose outer window holds the
+    whole cluster (they tie on the outer votes alone) for the one it is centred on; votes over
+    ``window_steps`` steps count each angle of the cluster, which fires about every other step,
+    several times.
+
+    Parameters
+    ----------
+    n_theta, n_r : int
+        Angles and r bins of the Hough layer.
+    half_width : int
+        Neighbours on each side whose spikes vote for an angle (>= 0).
+    inner_half_width : int
+        Neighbours on each side whose spikes vote twice (-1 .. half_width; -1: none).
+    window_steps : int
+        Steps that vote (>= 1): the newest from the Hough layer, the others from the history.
+    excitation, inhibition : float
+        Level → winner weights.
+
+    Returns
+    -------
+    dict
+        ``"hough_to_levels"``, ``"history_to_history"``, ``"history_to_levels"``, ``"awake_self"``,
+        ``"awake_to_levels"``, ``"levels_to_winners"``, ``"levels_to_any"``: each
+        ``(pre, post, weight)`` with indices within the layers (the history's row 0 is the read-out
+        layer itself; the input → awake connection, from another group, is the builder's; the
+        memory's, :func:`evidence_memory_connections`).
+    """
+    n, k, steps, inner = int(n_theta), int(half_width), int(window_steps), int(inner_half_width)
+    if k < 0 or 2 * k + 1 > n or steps < 1 or not -1 <= inner <= k:
+        raise HoughGeometryError(
+            f"evidence_cleanup_connections: half_width must be in 0..{(n - 1) // 2}, window_steps >= 1 and "
+            f"inner_half_width in -1..half_width (got {half_width!r}, {window_steps!r}, {inner_half_width!r})")
+    levels = evidence_levels(k, steps, inner)
+    m, neighbour, votes = _window(n, k, inner)  # `votes` of angle `neighbour` go to candidate `m`
+
+    def level_neuron(candidate, level):  # level in 1..levels
+        return np.asarray(candidate, np.int64) * levels + (np.asarray(level, np.int64) - 1)
+
+    def to_all_levels(pre, candidate, weight):
+        post = (candidate[:, None] * levels + np.arange(levels)[None, :]).ravel()
+        return np.repeat(pre, levels), post, np.repeat(weight, levels)
+
+    out = {}
+    # newest step: every Hough neuron of the neighbour's θ column
+    theta_of_angle = np.empty(n, np.int64)
+    theta_of_angle[angle_index_of_theta_index(np.arange(n), n)] = np.arange(n)
+    hough = (theta_of_angle[neighbour][:, None] * int(n_r) + np.arange(int(n_r))[None, :]).ravel()
+    out["hough_to_levels"] = to_all_levels(hough, np.repeat(m, int(n_r)), np.repeat(votes, int(n_r)))
+    rows = steps - 1
+    index = np.arange(n)
+    copies = np.arange(1, max(rows, 1))  # history row d copies row d - 1
+    out["history_to_history"] = (((copies[:, None] - 1) * n + index[None, :]).ravel(),
+                                 (copies[:, None] * n + index[None, :]).ravel(), np.ones(len(copies) * n))
+    history = np.concatenate([d * n + neighbour for d in range(rows)]) if rows > 0 else np.zeros(0, np.int64)
+    out["history_to_levels"] = to_all_levels(history, np.tile(m, rows), np.tile(votes, rows))
+    out["awake_self"] = (np.zeros(1, np.int64), np.zeros(1, np.int64), np.ones(1))
+    candidate, level = np.meshgrid(np.arange(n), np.arange(1, levels + 1), indexing="ij")
+    bias = level.ravel() > 1
+    out["awake_to_levels"] = (np.zeros(int(bias.sum()), np.int64),
+                              level_neuron(candidate.ravel()[bias], level.ravel()[bias]),
+                              -(level.ravel()[bias] - 1).astype(float))
+    rank = cleanup_priority_rank(n)
+    pre_l, post_l, w_l = [], [], []
+    angle = np.arange(n)
+    a, b = np.meshgrid(angle, angle, indexing="ij")
+    better = rank[a] < rank[b]
+    for l in range(1, levels + 1):
+        base = (l - 1) * n  # winners of level l
+        pre_l.append(level_neuron(angle, l))
+        post_l.append(base + angle)
+        w_l.append(np.full(n, float(excitation)))
+        if l < levels:  # anyone with more votes
+            pre_l.append(level_neuron(a.ravel(), l + 1))
+            post_l.append(base + b.ravel())
+            w_l.append(np.full(n * n, -float(inhibition)))
+        pre_l.append(level_neuron(a[better], l))  # a better-ranked angle with as many votes
+        post_l.append(base + b[better])
+        w_l.append(np.full(int(better.sum()), -float(inhibition)))
+    out["levels_to_winners"] = (np.concatenate(pre_l).astype(np.int64), np.concatenate(post_l).astype(np.int64),
+                                np.concatenate(w_l))
+    out["levels_to_any"] = (level_neuron(angle, 1), np.zeros(n, np.int64), np.ones(n))
+    return out
+
+
+def evidence_memory_connections(n_theta=90, levels=84, input_weight=3.0, overwrite_inhibition=2.0):
+    """Evidence clean-up → memory: winner ``(l, m)`` → memory ``m`` (+input), *any* → every memory (-overwrite).
+
+    *any* fires in the same step as the winner (:func:`evidence_cleanup_connections`), so with the
+    memory's self-excitation ``s``, threshold 0.5: the new winner's memory gets ``input_weight -
+    overwrite_inhibition (+ s)`` and must fire, the stored one ``s - overwrite_inhibition`` and must
+    not; without a winner the stored one gets ``s`` and holds.
+
+    Returns
+    -------
+    dict
+        ``"cleanup_to_memory"`` (winner index, memory index, weight) and ``"any_to_memory"``
+        (0, memory index, weight).
+    """
+    n, levels = int(n_theta), int(levels)
+    winners = np.arange(levels * n)
+    return {"cleanup_to_memory": (winners, winners % n, np.full(levels * n, float(input_weight))),
+            "any_to_memory": (np.zeros(n, np.int64), np.arange(n), np.full(n, -float(overwrite_inhibition)))}

@@ -9,20 +9,35 @@ Five layers of Loihi compartments (:mod:`models.loihi_lif`), one step of 50 µs 
     centre, 10-px bins over (-200, 200), :mod:`models.hough_geometry`), each adding
     ``w · event_count_pre``; decay of 3 steps (τ = 3·dt); threshold 20·w;
 (d) **read-out**, 90 angle neurons: all r of one θ → one neuron, which fires when any of them fired;
-(e) **clean-up**, 90: a strict order of inhibition among the read-out's outputs leaves exactly one
-    winner when several fired (:func:`models.hough_geometry.cleanup_priority_rank`);
+(e) **clean-up**, one winner per step, by one of two rules (``HoughParameters.cleanup_rule``):
+
+    * ``"ruler"`` (default, the paper's size), 90 neurons: a strict order of inhibition among the
+      read-out's outputs leaves exactly one winner when several fired
+      (:func:`models.hough_geometry.cleanup_priority_rank`);
+    * ``"evidence"`` (:func:`models.hough_geometry.evidence_cleanup_connections`): each angle's
+      votes are the Hough spikes of the newest step and the read-out spikes of the 5 steps before
+      (delayed copies of the read-out) from the angles within ±8° (twice within ±4°); vote levels
+      (84 per angle, set by an *awake* neuron that fires from the first event on) and an
+      inhibition among them leave exactly one winner per step, the angle with the most votes (the
+      ruler order among equals). It runs in parallel with the read-out, so the latency stays 5
+      steps; it has 17 times the ruler's synapses (4.34 M) and 19,262 compartments (ruler 3,870);
+
 (f) **memory**, 90: self-excitation keeps the last angle firing every step; the clean-up's winner
-    excites its own memory neuron and inhibits all others, which overwrites the stored angle.
+    excites its own memory neuron and inhibits all others (ruler; evidence: an *any* neuron, which
+    fires with every winner, inhibits them all), which overwrites the stored angle.
 
 Brian2 objects (all on one clock, schedule :data:`models.loihi_lif.LOIHI_SCHEDULE`): the input
 group ``hough_input`` (a plain NeuronGroup, no ``_lif``: it stands for the host's spike injection;
 its role is in ``_input_role``) with its reader ``hough_input_reader``; ``hough_layer`` (a
-lif_group); ``hough_angles``, one lif_group of 3 × 90 compartments whose subgroups [0, 90),
-[90, 180), [180, 270) are the read-out, clean-up and memory layers (same compartment parameters,
-so one group steps them at a third of Brian2's per-object cost); the synapses
-``hough_input_to_hough``, ``hough_to_readout`` and ``hough_angle_layers`` (all connections among
-the angle layers; their parts by layer are in ``SpikingHoughNetwork.angle_connections``); the
-output monitor ``hough_memory_spikes``.
+lif_group); ``hough_angles``, one lif_group holding every angle layer (same compartment
+parameters, so one group steps them at a fraction of Brian2's per-object cost; ranges in
+``SpikingHoughNetwork.angle_layout``): with the ruler 3 × 90 compartments whose subgroups [0, 90),
+[90, 180), [180, 270) are the read-out, clean-up and memory layers; with the evidence rule the
+read-out [0, 90) and its delayed copies, the vote levels, the clean-up, the memory, the awake and
+the any neuron; the synapses ``hough_input_to_hough``, ``hough_to_readout`` (evidence: also
+``hough_to_levels`` and ``hough_input_to_awake``) and ``hough_angle_layers`` (all connections
+among the angle layers; their parts by layer are in ``SpikingHoughNetwork.angle_connections``);
+the output monitor ``hough_memory_spikes``.
 
 The angle layers are indexed by the line's axial angle, ``φ = -90° + 2°·index`` in the project's
 convention (counter-clockwise on screen from +x, row 0 at the top; θ of the Hough layer is the
@@ -35,6 +50,9 @@ threshold (20 events within about 3 steps) a line through the centre needs about
 fire the Hough layer at all; a horizon turning at 1200 °/s is tracked within about 1° RMSE (after
 the average's 5 ms lag) from 0.4 to 0.7 M events/s and 3° at 1 M; above about 2 M events/s every
 θ fires every step and the estimate is meaningless (the clean-up's top-ranked angle always wins).
+The ruler's raw 20 kHz output scatters 2-5° about the line (it picks among a line's cluster of
+active read-outs by rank); the evidence rule's stays within about 1° of it from 100 to 1500 °/s
+on the simulated camera (``python -m models.vision_accuracy --cleanup evidence``).
 
 Events enter while the network runs: :meth:`SpikingHoughNetwork.feed` puts events into a NumPy
 ring buffer of per-step counts, which a Cython user function reads in the input layer's step
@@ -83,8 +101,10 @@ from models.errors import ModelError
 __all__ = [
     "HoughNetworkError",
     "HoughParameters",
+    "CLEANUP_RULES",
     "SpikingHoughNetwork",
     "build_vision_network",
+    "build_evidence_vision_network",
     "estimate_angles_snn",
 ]
 
@@ -97,6 +117,10 @@ class HoughNetworkError(ModelError, ValueError):
 
 def _default_dt():
     return 50 * b2.us
+
+
+#: The clean-up rules of :class:`HoughParameters` (``cleanup_rule``).
+CLEANUP_RULES = ("ruler", "evidence")
 
 
 @dataclass(frozen=True)
@@ -142,15 +166,56 @@ class HoughParameters:
         weight, so that one unit input fires and any net input <= 0 does not].
     readout_weight : float
         Hough → read-out weight, 1 [chosen: any Hough spike of the θ fires its angle neuron].
+    cleanup_rule : {"ruler", "evidence"}
+        How the clean-up picks one angle per step, ``"ruler"`` [chosen: the paper's network size
+        and speed: 3,870 compartments (and 2,700 input cells) and 0.26 M synapses on 5 Loihi
+        cores, Brian2 about as fast as real time and the compiled kernel (:mod:`models.fast_vision`)
+        about 0.1 s per simulated s, which the closed loop needs; ``"evidence"`` gives a more
+        accurate raw 20 kHz output (measured on the simulated camera from 100 to 1500 °/s: within
+        1.0-1.1° of the line, lag included, instead of 2.4-5.2°; below the CPU baseline's error
+        from 900 °/s on) at 17 times the synapses (4.34 M; 19,262 compartments; 113 cores of one
+        chip) and 7 (Brian2) to 15-25 (kernel) times the CPU time]. ``"ruler"``: a strict
+        order among the read-out neurons that fired (:func:`models.hough_geometry.cleanup_connections`);
+        ``"evidence"``: the angle with the most votes near it
+        (:func:`models.hough_geometry.evidence_cleanup_connections`).
+    evidence_half_width : int
+        Evidence rule: neighbours on each side whose spikes vote for an angle, 4 (±8°) [chosen: the
+        measured half width of a line's cluster of active read-outs (simulated horizon,
+        1200 °/s): every angle within about ±4° of the line fires in about 58 % of the steps, 36 %
+        at ±8°, 23 % at ±10° (half at about ±9°), so the candidate whose ±8° holds the most spikes
+        is the cluster's centre].
+    evidence_inner_half_width : int
+        Evidence rule: neighbours on each side whose spikes vote twice, 2 (±4°); -1 for none
+        [chosen: the measured flat top of a line's cluster, the angles that all fire about equally
+        often; the candidates whose ±8° holds the whole cluster tie on those votes alone (in 44 %
+        of the steps at 1200 °/s, in all at 100 °/s, five candidates on average), and the second
+        vote picks the one centred on it].
+    evidence_window_steps : int
+        Evidence rule: steps whose spikes vote, 6 (the newest Hough step and 5 read-out steps)
+        [chosen: the window's lag, (6 - 1)/2 = 2.5 steps, costs at most a tenth of the 2°
+        resolution at the fastest speed of the sweep (1500 °/s · 125 µs = 0.19°); a saturated
+        angle, firing in 58 % of the steps, misses all 6 with probability 0.5 %].
     cleanup_excitation, cleanup_inhibition : float
-        Read-out → clean-up: +1 from the same angle, -1 from each better-ranked angle [chosen:
-        exactly the best-ranked active angle passes the 0.5 threshold, see
-        :func:`models.hough_geometry.cleanup_priority_rank` for the order and why].
+        Ruler: read-out → clean-up, +1 from the same angle, -1 from each better-ranked angle
+        [chosen: exactly the best-ranked active angle passes the 0.5 threshold, see
+        :func:`models.hough_geometry.cleanup_priority_rank` for the order and why]. Evidence: vote
+        level → clean-up (winner), +1 from its own level, -1 from each level above and from each
+        better-ranked angle's same level [chosen: exactly the angle with the most votes passes the
+        0.5 threshold, the best-ranked among equals].
     memory_input_weight, memory_self_weight, memory_overwrite_inhibition : float
-        Clean-up → memory +1 (same angle) and -2 (all others), memory → itself +1 [chosen: the
-        stored angle fires every step on its self-excitation alone (1 > 0.5); a new winner fires
-        its memory neuron (1 > 0.5) and silences the old one (1 - 2 < 0.5) in the same step, so
-        exactly one memory neuron fires per step once there was an input].
+        Ruler: clean-up → memory +1 (same angle) and -2 (all others), memory → itself +1 [chosen:
+        the stored angle fires every step on its self-excitation alone (1 > 0.5); a new winner
+        fires its memory neuron (1 > 0.5) and silences the old one (1 - 2 < 0.5) in the same step,
+        so exactly one memory neuron fires per step once there was an input]. Evidence: the *any*
+        neuron (fires with every winner) → every memory -``memory_overwrite_inhibition`` and
+        memory → itself +``memory_self_weight``, the same weights; the winner's weight is
+        ``evidence_memory_input_weight``.
+    evidence_memory_input_weight : float
+        Evidence rule: clean-up winner → memory of its angle, +3 [chosen: with the *any* neuron's
+        -2 a new winner's memory gets 3 - 2 = 1 > 0.5 and fires, the old one 1 - 2 < 0.5 and stops;
+        the memory hears its own angle's winners and one *any* neuron instead of all 7560 winners,
+        which keeps it within a Loihi core's 4096 input axons
+        (:func:`models.hough_geometry.evidence_memory_connections`)].
     moving_average_samples : int
         Samples of the moving average, 200 [paper].
     output_stride_steps : int
@@ -175,11 +240,16 @@ class HoughParameters:
     angle_decay_steps: float = 0.05
     angle_threshold: float = 0.5
     readout_weight: float = 1.0
+    cleanup_rule: str = "ruler"
+    evidence_half_width: int = 4
+    evidence_inner_half_width: int = 2
+    evidence_window_steps: int = 6
     cleanup_excitation: float = 1.0
     cleanup_inhibition: float = 1.0
     memory_input_weight: float = 1.0
     memory_self_weight: float = 1.0
     memory_overwrite_inhibition: float = 2.0
+    evidence_memory_input_weight: float = 3.0
     moving_average_samples: int = 200
     output_stride_steps: int = 20
     input_buffer_steps: int = 64
@@ -192,10 +262,14 @@ class HoughParameters:
             raise HoughNetworkError(f"HoughParameters.dt: must be a Brian2 time (got {self.dt!r})") from None
         if not (dt_us > 0 and abs(dt_us - round(dt_us)) < 1e-9):
             raise HoughNetworkError(f"HoughParameters.dt: must be a whole number of µs > 0 (got {dt_us:g} µs)")
+        if self.cleanup_rule not in CLEANUP_RULES:
+            raise HoughNetworkError(f"HoughParameters.cleanup_rule: must be one of {', '.join(CLEANUP_RULES)} "
+                                    f"(got {self.cleanup_rule!r})")
         for name in ("downsample_shift", "n_theta", "n_r", "hough_refractory_steps", "moving_average_samples",
-                     "output_stride_steps", "input_buffer_steps", "feed_period_steps"):
+                     "output_stride_steps", "input_buffer_steps", "feed_period_steps", "evidence_half_width",
+                     "evidence_window_steps"):
             value = getattr(self, name)
-            low = 0 if name == "downsample_shift" else 1
+            low = 0 if name in ("downsample_shift", "evidence_half_width") else 1
             if not (isinstance(value, (int, np.integer)) and value >= low):
                 raise HoughNetworkError(f"HoughParameters.{name}: must be an integer >= {low} (got {value!r})")
         if self.n_theta % 2:
@@ -208,6 +282,15 @@ class HoughParameters:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise HoughNetworkError(f"HoughParameters.{name}: must be a finite number > 0 (got {value!r})")
+        if 2 * self.evidence_half_width + 1 > self.n_theta:
+            raise HoughNetworkError(
+                f"HoughParameters.evidence_half_width: must be <= {(self.n_theta - 1) // 2} (n_theta {self.n_theta}) "
+                f"(got {self.evidence_half_width})")
+        if not (isinstance(self.evidence_inner_half_width, (int, np.integer))
+                and -1 <= self.evidence_inner_half_width <= self.evidence_half_width):
+            raise HoughNetworkError(
+                f"HoughParameters.evidence_inner_half_width: must be an integer in -1..evidence_half_width "
+                f"({self.evidence_half_width}) (got {self.evidence_inner_half_width!r})")
         if self.feed_period_steps > self.input_buffer_steps:
             raise HoughNetworkError(
                 f"HoughParameters.feed_period_steps: must be <= input_buffer_steps ({self.input_buffer_steps}) "
@@ -301,14 +384,23 @@ class SpikingHoughNetwork:
         All groups, synapses and monitors, schedule :data:`models.loihi_lif.LOIHI_SCHEDULE`.
     groups : dict
         ``"input"`` (the input group), ``"hough"`` (a :func:`~models.loihi_lif.lif_group`),
-        ``"angles"`` (one lif_group of 3 × n_theta compartments holding the three angle layers) and
-        its subgroups ``"readout"`` [0, n), ``"cleanup"`` [n, 2n), ``"memory"`` [2n, 3n).
+        ``"angles"`` (one lif_group holding every angle layer, ranges in :attr:`angle_layout`) and
+        its subgroups ``"readout"`` [0, n), ``"cleanup"`` and ``"memory"``. Ruler: 3 × n_theta
+        compartments, clean-up [n, 2n), memory [2n, 3n). Evidence: clean-up neuron ``l·n + m`` is
+        angle ``m`` at vote level ``l + 1`` (its angle is ``index mod n``).
+    angle_layout : dict
+        (first, end) index of each layer in ``"angles"``: ``"readout"``, ``"cleanup"``,
+        ``"memory"``; the evidence rule adds ``"history"`` (the read-out and its delayed copies),
+        ``"levels"``, ``"awake"`` and ``"any"``.
     synapses : dict
-        ``"input_to_hough"``, ``"hough_to_readout"`` and ``"angle_layers"`` (all connections among
-        the angle layers, whose parts are in :attr:`angle_connections`).
+        ``"input_to_hough"``, ``"hough_to_readout"`` (evidence: ``"hough_to_levels"`` and
+        ``"input_to_awake"``) and ``"angle_layers"`` (all connections among the angle layers,
+        whose parts are in :attr:`angle_connections`).
     angle_connections : dict
-        ``"readout_to_cleanup"``, ``"cleanup_to_memory"``, ``"memory_self"``: (pre, post, weight)
-        with indices within the layers.
+        Ruler: ``"readout_to_cleanup"``, ``"cleanup_to_memory"``, ``"memory_self"``. Evidence:
+        the clean-up's parts (:func:`models.hough_geometry.evidence_cleanup_connections`, less
+        ``"hough_to_levels"``), ``"cleanup_to_memory"``, ``"any_to_memory"``, ``"memory_self"``.
+        Each (pre, post, weight) with indices within the layers (:attr:`angle_layout`).
     dt_us : float
         Step (µs).
     pipeline_latency_s : float
@@ -375,12 +467,26 @@ class SpikingHoughNetwork:
         # threshold and one reset per step instead of three (the per-object cost of a Brian2 step
         # dominates at these sizes), and one Synapses object for all connections among them.
         n = p.n_theta
-        angles = lif_group(3 * n, LAYER_NAMES["angles"], v_th=p.angle_threshold, dt=dt, tau_v=angle_tau, clock=clock,
-                           role=f"angle layers, index = line angle (-90° + {180 / n:g}°·index): read-out [0, {n}), "
-                                f"clean-up [{n}, {2 * n}), memory [{2 * n}, {3 * n})")
-        readout, cleanup, memory = angles[0:n], angles[n:2 * n], angles[2 * n:3 * n]
+        evidence = p.cleanup_rule == "evidence"
+        layout = self._angle_layout()
+        self.angle_layout = layout
+        if evidence:
+            role = (f"angle layers, index = line angle (-90° + {180 / n:g}°·index) within each: read-out [0, {n}) "
+                    f"and its delayed copies [{n}, {layout['history'][1]}), "
+                    + ", ".join(f"{name} [{a}, {b})" for name, (a, b) in layout.items()
+                                if name not in ("readout", "history")))
+        else:
+            role = (f"angle layers, index = line angle (-90° + {180 / n:g}°·index): read-out [0, {n}), "
+                    f"clean-up [{n}, {2 * n}), memory [{2 * n}, {3 * n})")
+        angles = lif_group(layout["any" if evidence else "memory"][1], LAYER_NAMES["angles"], v_th=p.angle_threshold,
+                           dt=dt, tau_v=angle_tau, clock=clock, role=role)
+        readout, cleanup, memory = (angles[slice(*layout[name])] for name in ("readout", "cleanup", "memory"))
         readout._lif_role = "angle read-out: any r of one θ"
-        cleanup._lif_role = "clean-up: one winner among the active read-out angles (strict order)"
+        if evidence:
+            cleanup._lif_role = ("clean-up: one winner per step, the angle with the most votes (neuron l·n + m: "
+                                 "angle m at level l + 1)")
+        else:
+            cleanup._lif_role = "clean-up: one winner among the active read-out angles (strict order)"
         memory._lif_role = "memory: keeps the last angle (self-excitation), overwritten by a new winner"
 
         pre, post = geometry.hough_connections(self.width, self.height, p.n_theta, p.n_r, p.r_bin_px,
@@ -395,6 +501,51 @@ class SpikingHoughNetwork:
         hough_to_readout = lif_synapses(hough, angles, "hough_to_readout", weight=p.readout_weight, i=pre, j=post,
                                         share_clock=True,
                                         role="all r of one θ to its angle neuron")
+        if evidence:
+            vote_synapses, routes = self._evidence_connections(inputs, hough, angles)
+            role = ("read-out history (delayed copies); votes → levels (awake sets the level); levels → clean-up "
+                    "(most votes wins) and → any; clean-up → memory (same +), any → memory (all -: overwrite); "
+                    "memory → itself (+: hold)")
+        else:
+            vote_synapses, routes = {}, self._ruler_connections()
+            role = ("read-out → clean-up (same angle +, better-ranked angles -); clean-up → "
+                    "memory (same +, others -: overwrite); memory → itself (+: hold)")
+        start = {name: first for name, (first, _) in layout.items()}
+        pre = np.concatenate([c[0] + start[routes[k][0]] for k, c in self.angle_connections.items()])
+        post = np.concatenate([c[1] + start[routes[k][1]] for k, c in self.angle_connections.items()])
+        weight = np.concatenate([c[2] for c in self.angle_connections.values()])
+        angle_layers = lif_synapses(angles, angles, "hough_angle_layers", weight=weight, i=pre, j=post,
+                                    share_clock=True, role=role)
+
+        self.groups = {"input": inputs, "hough": hough, "angles": angles,
+                       "readout": readout, "cleanup": cleanup, "memory": memory}
+        self.synapses = {"input_to_hough": input_to_hough, "hough_to_readout": hough_to_readout,
+                         **vote_synapses, "angle_layers": angle_layers}
+        self.monitors = {layer: b2.SpikeMonitor(self.groups[layer], name=f"{LAYER_NAMES[layer]}_spikes")
+                         for layer in sorted(monitor_layers)}
+        self.network = b2.Network(inputs, reader, hough, angles, *self.synapses.values(),
+                                  *self.monitors.values(), name="hough_snn_network")
+        self.network.schedule = list(LOIHI_SCHEDULE)
+        self._clock = clock
+        self.network.store("initial")
+
+    def _angle_layout(self):
+        """(first, end) index of each angle layer in the ``hough_angles`` group, by the clean-up rule."""
+        p, n = self.params, self.n_angles
+        if p.cleanup_rule == "ruler":
+            return {"readout": (0, n), "cleanup": (n, 2 * n), "memory": (2 * n, 3 * n)}
+        rows = max(p.evidence_window_steps - 1, 1)  # read-out + its delayed copies (the history)
+        levels = geometry.evidence_levels(p.evidence_half_width, p.evidence_window_steps, p.evidence_inner_half_width)
+        layout = {"readout": (0, n), "history": (0, rows * n), "levels": (rows * n, (rows + levels) * n)}
+        layout["cleanup"] = (layout["levels"][1], layout["levels"][1] + levels * n)
+        layout["memory"] = (layout["cleanup"][1], layout["cleanup"][1] + n)
+        layout["awake"] = (layout["memory"][1], layout["memory"][1] + 1)
+        layout["any"] = (layout["awake"][1], layout["awake"][1] + 1)
+        return layout
+
+    def _ruler_connections(self):
+        """Set :attr:`angle_connections` for the ruler; returns each part's (source, target) layer."""
+        p, n = self.params, self.n_angles
         pre_c, post_c, w_c = geometry.cleanup_connections(n, p.cleanup_excitation, p.cleanup_inhibition)
         pre_m, post_m, w_m = geometry.memory_connections(n, p.memory_input_weight, p.memory_overwrite_inhibition)
         index = np.arange(n)
@@ -403,26 +554,42 @@ class SpikingHoughNetwork:
             "cleanup_to_memory": (pre_m, post_m, w_m),
             "memory_self": (index, index, np.full(n, float(p.memory_self_weight))),
         }
-        offsets = {"readout_to_cleanup": (0, n), "cleanup_to_memory": (n, 2 * n), "memory_self": (2 * n, 2 * n)}
-        pre = np.concatenate([c[0] + offsets[k][0] for k, c in self.angle_connections.items()])
-        post = np.concatenate([c[1] + offsets[k][1] for k, c in self.angle_connections.items()])
-        weight = np.concatenate([c[2] for c in self.angle_connections.values()])
-        angle_layers = lif_synapses(angles, angles, "hough_angle_layers", weight=weight, i=pre, j=post,
-                                    share_clock=True,
-                                    role="read-out → clean-up (same angle +, better-ranked angles -); clean-up → "
-                                         "memory (same +, others -: overwrite); memory → itself (+: hold)")
+        return {"readout_to_cleanup": ("readout", "cleanup"), "cleanup_to_memory": ("cleanup", "memory"),
+                "memory_self": ("memory", "memory")}
 
-        self.groups = {"input": inputs, "hough": hough, "angles": angles,
-                       "readout": readout, "cleanup": cleanup, "memory": memory}
-        self.synapses = {"input_to_hough": input_to_hough, "hough_to_readout": hough_to_readout,
-                         "angle_layers": angle_layers}
-        self.monitors = {layer: b2.SpikeMonitor(self.groups[layer], name=f"{LAYER_NAMES[layer]}_spikes")
-                         for layer in sorted(monitor_layers)}
-        self.network = b2.Network(inputs, reader, hough, angles, *self.synapses.values(),
-                                  *self.monitors.values(), name="hough_snn_network")
-        self.network.schedule = list(LOIHI_SCHEDULE)
-        self._clock = clock
-        self.network.store("initial")
+    def _evidence_connections(self, inputs, hough, angles):
+        """The evidence clean-up's synapses from other groups, and :attr:`angle_connections`.
+
+        Returns
+        -------
+        (dict, dict)
+            ``{"hough_to_levels": ..., "input_to_awake": ...}`` (Brian2 Synapses), and each part of
+            :attr:`angle_connections`'s (source, target) layer in :attr:`angle_layout`.
+        """
+        p, n, layout = self.params, self.n_angles, self.angle_layout
+        votes = geometry.evidence_cleanup_connections(n, p.n_r, p.evidence_half_width, p.evidence_window_steps,
+                                                      p.evidence_inner_half_width, p.cleanup_excitation,
+                                                      p.cleanup_inhibition)
+        pre, post, weight = votes.pop("hough_to_levels")
+        hough_to_levels = lif_synapses(hough, angles, "hough_to_levels", weight=weight, i=pre,
+                                       j=post + layout["levels"][0], share_clock=True,
+                                       role="every Hough spike is a vote for the levels of the angles within "
+                                            "evidence_half_width (newest step of the clean-up's window)")
+        input_to_awake = lif_synapses(inputs, angles, "hough_input_to_awake", weight=1.0,
+                                      i=np.arange(self.n_cells), j=np.full(self.n_cells, layout["awake"][0]),
+                                      share_clock=True, role="any input event wakes the awake neuron")
+        levels = (layout["levels"][1] - layout["levels"][0]) // n
+        index = np.arange(n)
+        self.angle_connections = dict(votes)
+        self.angle_connections.update(geometry.evidence_memory_connections(
+            n, levels, p.evidence_memory_input_weight, p.memory_overwrite_inhibition))
+        self.angle_connections["memory_self"] = (index, index, np.full(n, float(p.memory_self_weight)))
+        routes = {"history_to_history": ("history", "history"), "history_to_levels": ("history", "levels"),
+                  "awake_self": ("awake", "awake"), "awake_to_levels": ("awake", "levels"),
+                  "levels_to_winners": ("levels", "cleanup"), "levels_to_any": ("levels", "any"),
+                  "cleanup_to_memory": ("cleanup", "memory"), "any_to_memory": ("any", "memory"),
+                  "memory_self": ("memory", "memory")}
+        return {"hough_to_levels": hough_to_levels, "input_to_awake": input_to_awake}, routes
 
     # ------------------------------------------------------------------ running
     @property
@@ -558,6 +725,15 @@ class SpikingHoughNetwork:
 def build_vision_network(width=240, height=180, params=None):
     """The spiking vision network for the Loihi checker: a :class:`SpikingHoughNetwork` (``.network``)."""
     return SpikingHoughNetwork(width=width, height=height, params=params)
+
+
+def build_evidence_vision_network(width=240, height=180):
+    """The vision network with the evidence clean-up (``cleanup_rule="evidence"``), for the Loihi checker.
+
+    ``python -m loihi_constraints report models.hough_snn:build_evidence_vision_network``: 113
+    cores of one chip (the ruler's network, ``vision``, 5).
+    """
+    return SpikingHoughNetwork(width=width, height=height, params=HoughParameters(cleanup_rule="evidence"))
 
 
 def estimate_angles_snn(events, width, height, params=None, network=None):

@@ -1,7 +1,7 @@
 """Accuracy of the two horizon estimators, on the simulated camera and on real recordings.
 
 ``python -m models.vision_accuracy [--speeds ...] [--duration S] [--out DIR] [--estimators ...]
-[--no-real]``
+[--cleanup ruler|evidence] [--engine fast|brian2] [--no-real]``
 
 Simulated camera: the still drone watches the disk turning at each speed
 (:func:`plant.camera.record_spinning_disk`); each estimator's output is compared with the true
@@ -21,7 +21,11 @@ seen horizon angle. Per estimator and speed it reports
 
 Three series are scored: ``cpu`` (1 kHz Kalman output), ``snn`` (the network's 1 kHz moving
 average, what the controller reads) and ``snn_raw`` (the network's 20 kHz read-out). The first
-``SETTLE_S`` of each recording is left out.
+``SETTLE_S`` of each recording is left out. The network's clean-up rule is ``--cleanup``
+(``HoughParameters.cleanup_rule``: the paper-sized ``ruler``, default, or the larger ``evidence``
+rule); it runs on the compiled kernel (:mod:`models.fast_vision`, spike for spike Brian2's) unless
+``--engine brian2``. The report sets the raw 20 kHz error (lag included) beside the CPU baseline's
+at each speed, for the goal "lower error than the CPU at 900 °/s and above".
 
 Real recordings (``../shared/data``): on the spinning-wheel files each estimator's unwrapped
 angle (modulo 180°: a bar has no dark side) must turn one way during the spin at a rate within
@@ -46,14 +50,18 @@ from plant.angles import axial_difference, full_difference
 from models.errors import ModelError
 
 __all__ = [
-    "VisionAccuracyError", "SPEEDS_DEG_S", "series_accuracy", "evaluate_speed", "spin_interval", "wheel_check", "still_check",
-    "real_recordings_check", "shared_data_dir", "run_estimators", "main",
+    "VisionAccuracyError", "SPEEDS_DEG_S", "ENGINES", "series_accuracy", "evaluate_speed", "spin_interval",
+    "wheel_check", "still_check", "real_recordings_check", "shared_data_dir", "run_estimators", "raw_against_cpu",
+    "main",
 ]
 
 class VisionAccuracyError(ModelError, ValueError):
     """A bad argument of the evaluation; the message names it, its value and the limit."""
 
 
+#: Engines that can run the spiking network: the compiled kernel (:mod:`models.fast_vision`) or
+#: Brian2 itself (:func:`models.hough_snn.estimate_angles_snn`); the spikes are the same.
+ENGINES = ("fast", "brian2")
 #: Disk speeds of the sweep (deg/s) [issue 3].
 SPEEDS_DEG_S = (0.0, 100.0, 300.0, 600.0, 900.0, 1200.0, 1500.0)
 #: Start of each recording left out of the scores (s). 0.05 [chosen]: longer than the CPU
@@ -168,8 +176,63 @@ def series_accuracy(t_us, estimate_deg, truth_t_us, truth_deg, modulo_deg, t_fro
 # Running the estimators
 
 
-def run_estimators(events, width, height, estimators, t_end_us=None):
+def _check_network_options(cleanup_rule, engine, where):
+    from models.hough_snn import CLEANUP_RULES
+
+    if cleanup_rule not in CLEANUP_RULES:
+        raise VisionAccuracyError(f"{where}.cleanup_rule: must be one of {', '.join(CLEANUP_RULES)} "
+                                  f"(got {cleanup_rule!r})")
+    if engine not in ENGINES:
+        raise VisionAccuracyError(f"{where}.engine: must be one of {', '.join(ENGINES)} (got {engine!r})")
+
+
+#: Networks built by :func:`_spiking_network`, by (engine, width, height, clean-up rule): reused
+#: (reset) across recordings, since the evidence network takes seconds to build.
+_NETWORKS = {}
+
+
+def _spiking_network(engine, width, height, cleanup_rule):
+    """A network for one engine, sensor size and clean-up rule (built once, then reused)."""
+    key = (engine, int(width), int(height), cleanup_rule)
+    if key not in _NETWORKS:
+        from models.hough_snn import HoughParameters
+
+        params = HoughParameters(cleanup_rule=cleanup_rule)
+        if engine == "fast":
+            from models.fast_vision import FastHoughNetwork as network_class
+        else:
+            from models.hough_snn import SpikingHoughNetwork as network_class
+        _NETWORKS.clear()  # one network at a time: the evidence network holds 4.3 M synapses
+        _NETWORKS[key] = network_class(width=int(width), height=int(height), params=params)
+    return _NETWORKS[key]
+
+
+def _run_spiking_network(events, width, height, cleanup_rule, engine):
+    """``(t_us_20khz, raw_deg, t_us_1khz, smoothed_deg)`` of the spiking network over a recording."""
+    if engine == "fast":
+        from models.fast_vision import estimate_angles_fast as estimate
+    else:
+        from models.hough_snn import estimate_angles_snn as estimate
+    return estimate(events, width, height, network=_spiking_network(engine, width, height, cleanup_rule))
+
+
+def run_estimators(events, width, height, estimators, t_end_us=None, cleanup_rule="ruler", engine="fast"):
     """Run the chosen estimators over one recording.
+
+    Parameters
+    ----------
+    events : numpy.ndarray
+        The recording's events (:data:`plant.events.EVENT_DTYPE`), sorted by time.
+    width, height : int
+        Sensor size (pixels).
+    estimators : sequence of {"snn", "cpu"}
+        Which estimators to run.
+    t_end_us : int, optional
+        End of the CPU baseline's run (µs); default its last event.
+    cleanup_rule : {"ruler", "evidence"}
+        The spiking network's clean-up (``HoughParameters.cleanup_rule``).
+    engine : {"fast", "brian2"}
+        What runs the spiking network (:data:`ENGINES`).
 
     Returns
     -------
@@ -177,6 +240,7 @@ def run_estimators(events, width, height, estimators, t_end_us=None):
         ``name -> (t_us, angle_deg, modulo_deg)`` for ``cpu``, ``snn`` and ``snn_raw`` as chosen;
         the CPU entry has a fourth element, the fraction of updates with a fresh Hough measurement.
     """
+    _check_network_options(cleanup_rule, engine, "run_estimators")
     series = {}
     if "cpu" in estimators:
         from models.hough_cpu import run_cpu_estimator
@@ -185,15 +249,14 @@ def run_estimators(events, width, height, estimators, t_end_us=None):
         trace = run_cpu_estimator(events, width, height, t_start_us=t0, t_end_us=t_end_us)
         series["cpu"] = (trace.t_us, trace.angle_deg, 360, trace.fresh)
     if "snn" in estimators:
-        from models.hough_snn import estimate_angles_snn
-
-        t_raw, raw, t_1khz, smooth = estimate_angles_snn(events, width, height)
+        t_raw, raw, t_1khz, smooth = _run_spiking_network(events, width, height, cleanup_rule, engine)
         series["snn"] = (np.asarray(t_1khz, np.int64), np.asarray(smooth, float), 180)
         series["snn_raw"] = (np.asarray(t_raw, np.int64), np.asarray(raw, float), 180)
     return series
 
 
-def evaluate_speed(speed_deg_s, duration_s, estimators=("snn", "cpu"), seed=0, record=None):
+def evaluate_speed(speed_deg_s, duration_s, estimators=("snn", "cpu"), seed=0, record=None, cleanup_rule="ruler",
+                   engine="fast"):
     """Record the disk at one speed and score each estimator.
 
     Parameters
@@ -209,23 +272,30 @@ def evaluate_speed(speed_deg_s, duration_s, estimators=("snn", "cpu"), seed=0, r
     record : callable, optional
         ``record(speed_deg_s, duration_s, seed) -> (events, angle_t_us, angle_deg)``; default
         :func:`plant.camera.record_spinning_disk`.
+    cleanup_rule : {"ruler", "evidence"}
+        The spiking network's clean-up (``HoughParameters.cleanup_rule``).
+    engine : {"fast", "brian2"}
+        What runs the spiking network (:data:`ENGINES`; the same spikes).
 
     Returns
     -------
     dict
-        ``speed_deg_s``, ``n_events``, ``event_rate_hz`` and ``estimators``: name -> scores
-        (:func:`series_accuracy`; the CPU adds ``mae_axial_deg`` and ``fresh_fraction``).
+        ``speed_deg_s``, ``n_events``, ``event_rate_hz``, ``cleanup_rule`` and ``estimators``:
+        name -> scores (:func:`series_accuracy`; the CPU adds ``mae_axial_deg`` and
+        ``fresh_fraction``).
     """
     if duration_s <= SETTLE_S:
         raise VisionAccuracyError(f"evaluate_speed.duration_s: must be > SETTLE_S = {SETTLE_S} s (got {duration_s!r})")
+    _check_network_options(cleanup_rule, engine, "evaluate_speed")
     if record is None:
         from plant.camera import record_spinning_disk as record
     events, truth_t_us, truth_deg = record(speed_deg_s, duration_s, seed)
     end_us = int(round(duration_s * 1e6))
     row = {"speed_deg_s": float(speed_deg_s), "duration_s": float(duration_s), "n_events": int(len(events)),
-           "event_rate_hz": float(len(events) / duration_s), "estimators": {}}
+           "event_rate_hz": float(len(events) / duration_s), "cleanup_rule": cleanup_rule, "estimators": {}}
     settle_us = int(round(SETTLE_S * 1e6))
-    for name, entry in run_estimators(events, 240, 180, estimators, t_end_us=end_us).items():
+    for name, entry in run_estimators(events, 240, 180, estimators, t_end_us=end_us, cleanup_rule=cleanup_rule,
+                                      engine=engine).items():
         t_us, angle, modulo = entry[:3]
         scores = series_accuracy(t_us, angle, truth_t_us, truth_deg, modulo, settle_us, end_us)
         if name == "cpu":
@@ -291,7 +361,7 @@ def _movement_deg(t_us, angle_deg, t_from_us, t_to_us):
     return float(np.max(values) - np.min(values))
 
 
-def wheel_check(recording, estimators=("snn", "cpu"), margin_us=20_000):
+def wheel_check(recording, estimators=("snn", "cpu"), margin_us=20_000, cleanup_rule="ruler", engine="fast"):
     """Check the estimators on one spinning-wheel recording.
 
     Parameters
@@ -302,6 +372,8 @@ def wheel_check(recording, estimators=("snn", "cpu"), margin_us=20_000):
         Which estimators to check.
     margin_us : int
         Gap between the spin and the "before" and "after" spans (µs).
+    cleanup_rule, engine : str
+        The spiking network's clean-up rule and engine (:func:`run_estimators`).
 
     Returns
     -------
@@ -324,7 +396,8 @@ def wheel_check(recording, estimators=("snn", "cpu"), margin_us=20_000):
     result = {"file": Path(recording.path).name if recording.path else "", "spin_ms": [(start - t0) / 1e3, (end - t0) / 1e3],
               "moving_ms": [(moving_from - t0) / 1e3, (moving_to - t0) / 1e3],
               "reference_rate_deg_s": reference_rate, "estimators": {}}
-    for name, entry in run_estimators(events, recording.width, recording.height, estimators).items():
+    for name, entry in run_estimators(events, recording.width, recording.height, estimators, cleanup_rule=cleanup_rule,
+                                      engine=engine).items():
         if name == "snn_raw":
             continue  # 20 kHz neuron indices jump between lines: unwrapping them means nothing
         t_us, angle = entry[0], entry[1]
@@ -344,8 +417,10 @@ def wheel_check(recording, estimators=("snn", "cpu"), margin_us=20_000):
     return result
 
 
-def still_check(recording, estimators=("snn", "cpu")):
+def still_check(recording, estimators=("snn", "cpu"), cleanup_rule="ruler", engine="fast"):
     """Check that no estimator reports a turning line on a recording of a still camera.
+
+    ``cleanup_rule`` and ``engine`` are the spiking network's (:func:`run_estimators`).
 
     Returns
     -------
@@ -360,7 +435,8 @@ def still_check(recording, estimators=("snn", "cpu")):
 
     events = recording.events
     result = {"file": Path(recording.path).name if recording.path else "", "estimators": {}}
-    for name, entry in run_estimators(events, recording.width, recording.height, estimators).items():
+    for name, entry in run_estimators(events, recording.width, recording.height, estimators, cleanup_rule=cleanup_rule,
+                                      engine=engine).items():
         if name == "snn_raw":
             continue
         t_us, angle = entry[0], entry[1]
@@ -379,8 +455,10 @@ def still_check(recording, estimators=("snn", "cpu")):
     return result
 
 
-def real_recordings_check(data_dir=None, estimators=("snn", "cpu")):
+def real_recordings_check(data_dir=None, estimators=("snn", "cpu"), cleanup_rule="ruler", engine="fast"):
     """Run :func:`wheel_check` on every wheel file and :func:`still_check` on the still file.
+
+    ``cleanup_rule`` and ``engine`` are the spiking network's (:func:`run_estimators`).
 
     Returns
     -------
@@ -392,9 +470,11 @@ def real_recordings_check(data_dir=None, estimators=("snn", "cpu")):
     data_dir = Path(data_dir) if data_dir else shared_data_dir()
     if data_dir is None or not data_dir.is_dir():
         return None
-    wheels = [wheel_check(read_events(path), estimators) for path in sorted((data_dir / "wheel_davis346").glob("*.aedat4"))]
+    options = {"cleanup_rule": cleanup_rule, "engine": engine}
+    wheels = [wheel_check(read_events(path), estimators, **options)
+              for path in sorted((data_dir / "wheel_davis346").glob("*.aedat4"))]
     still_path = data_dir / "davis346_static_imu" / "davis.aedat4"
-    still = still_check(read_events(still_path), estimators) if still_path.is_file() else None
+    still = still_check(read_events(still_path), estimators, **options) if still_path.is_file() else None
     return {"wheels": wheels, "still": still}
 
 
@@ -424,6 +504,30 @@ def goals(rows):
                     checks.append((f"{name} error below the CPU baseline's at {speed:g} °/s ({a:.2f}° vs {b:.2f}°, "
                                    "both modulo 180°, lag included)", bool(a < b)))
     return checks
+
+
+def raw_against_cpu(rows):
+    """The raw 20 kHz read-out's error beside the CPU baseline's, per speed with both.
+
+    Returns
+    -------
+    list of dict
+        ``speed_deg_s``, ``cpu_mae_axial_deg`` (CPU, modulo 180°, lag included),
+        ``snn_raw_mae_deg`` (modulo 180°, lag included), ``snn_raw_mae_lag_corrected_deg``,
+        ``snn_mae_deg`` (the 1 kHz average, lag included; NaN where not run) and
+        ``raw_below_cpu`` (bool; None where the CPU has no estimate).
+    """
+    out = []
+    for row in rows:
+        est = row["estimators"]
+        if "snn_raw" not in est or "cpu" not in est:
+            continue
+        cpu, raw = est["cpu"]["mae_axial_deg"], est["snn_raw"]["mae_deg"]
+        out.append({"speed_deg_s": row["speed_deg_s"], "cpu_mae_axial_deg": cpu, "snn_raw_mae_deg": raw,
+                    "snn_raw_mae_lag_corrected_deg": est["snn_raw"]["mae_lag_corrected_deg"],
+                    "snn_mae_deg": est.get("snn", {}).get("mae_deg", float("nan")),
+                    "raw_below_cpu": bool(raw < cpu) if np.isfinite(cpu) and np.isfinite(raw) else None})
+    return out
 
 
 def real_goals(real):
@@ -458,9 +562,11 @@ def _fmt(value, digits=2):
 
 def markdown_report(result):
     """The report as Markdown."""
+    rule = result["config"].get("cleanup_rule", "ruler")
     lines = ["# Accuracy of the horizon estimators", "",
              f"Simulated camera, still drone, disk at constant speed, {result['config']['duration_s']:g} s per speed, "
-             f"first {SETTLE_S:g} s left out. Errors modulo 360° for cpu (full angle), 180° for snn.", "",
+             f"first {SETTLE_S:g} s left out. Errors modulo 360° for cpu (full angle), 180° for snn. "
+             f"Spiking network: {rule} clean-up.", "",
              "| speed (°/s) | events/s | estimator | MAE (°) | lag (ms) | MAE after lag (°) | p95 after lag (°) | "
              "MAE held (°) | update rate (Hz) | with estimate |",
              "|---|---|---|---|---|---|---|---|---|---|"]
@@ -472,6 +578,16 @@ def markdown_report(result):
             lines.append(f"| {row['speed_deg_s']:g} | {row['event_rate_hz']:.3g} | {name} | {mae} | {_fmt(s['lag_ms'])} | "
                          f"{_fmt(s['mae_lag_corrected_deg'])} | {_fmt(s['p95_lag_corrected_deg'])} | "
                          f"{_fmt(s['mae_held_deg'])} | {_fmt(s['update_rate_hz'], 0)} | {_fmt(s['fraction_with_estimate'], 3)} |")
+    comparison = raw_against_cpu(result["sweep"])
+    if comparison:
+        lines += ["", f"## Raw 20 kHz read-out against the CPU baseline ({rule} clean-up)", "",
+                  "Goal: a lower error than the CPU at 900 °/s and above. Both modulo 180°, lag included.", "",
+                  "| speed (°/s) | cpu MAE (°) | snn_raw MAE (°) | snn_raw MAE after lag (°) | snn 1 kHz MAE (°) | "
+                  "snn_raw below cpu |", "|---|---|---|---|---|---|"]
+        for c in comparison:
+            below = "–" if c["raw_below_cpu"] is None else ("yes" if c["raw_below_cpu"] else "no")
+            lines.append(f"| {c['speed_deg_s']:g} | {_fmt(c['cpu_mae_axial_deg'])} | {_fmt(c['snn_raw_mae_deg'])} | "
+                         f"{_fmt(c['snn_raw_mae_lag_corrected_deg'])} | {_fmt(c['snn_mae_deg'])} | {below} |")
     lines += ["", "## Goals", ""]
     for text, passed in goals(result["sweep"]) + real_goals(result.get("real")):
         lines.append(f"- [{'x' if passed else ' '}] {text}")
@@ -512,7 +628,7 @@ def _write_text(path, text):
     _write_atomically(path, write)
 
 
-def plot_sweep(path, rows):
+def plot_sweep(path, rows, title=None):
     """Error (raw and after the lag), lag and coverage against speed, one line per estimator."""
     import matplotlib
 
@@ -538,6 +654,8 @@ def plot_sweep(path, rows):
     for ax in axes:
         ax.set_xlabel("disk speed (deg/s)")
         ax.legend(fontsize=7)
+    if title:
+        fig.suptitle(title)
     fig.tight_layout()
     _write_atomically(path, lambda temporary: fig.savefig(temporary, dpi=100, format="png"))
     plt.close(fig)
@@ -592,6 +710,10 @@ def build_parser():
     parser.add_argument("--duration", type=_duration, default=0.5, metavar="S", help="seconds per speed (default 0.5)")
     parser.add_argument("--out", default="vision_accuracy", metavar="DIR", help="output folder (created)")
     parser.add_argument("--estimators", nargs="+", choices=("snn", "cpu"), default=["snn", "cpu"])
+    parser.add_argument("--cleanup", choices=("ruler", "evidence"), default="ruler",
+                        help="the spiking network's clean-up rule (HoughParameters.cleanup_rule; default ruler)")
+    parser.add_argument("--engine", choices=ENGINES, default="fast",
+                        help="what runs the spiking network: the compiled kernel (fast, default) or brian2")
     parser.add_argument("--seed", type=int, default=0, help="camera seed")
     parser.add_argument("--no-real", action="store_true", help="skip the real recordings")
     parser.add_argument("--data", metavar="DIR", help="shared data folder (default ../shared/data or $NEURODRONE_SHARED_DATA)")
@@ -613,22 +735,25 @@ def main(argv=None):
     from plant.errors import PlantError
 
     rows = []
+    options = {"cleanup_rule": args.cleanup, "engine": args.engine}
     try:
         for speed in args.speeds:
-            rows.append(evaluate_speed(speed, args.duration, args.estimators, seed=args.seed))
-            print(f"{speed:g} °/s: " + ", ".join(f"{n} {_fmt(s['mae_deg'])}° (lag {_fmt(s['lag_ms'])} ms)"
-                                                  for n, s in rows[-1]["estimators"].items()), flush=True)
+            rows.append(evaluate_speed(speed, args.duration, args.estimators, seed=args.seed, **options))
+            print(f"{speed:g} °/s ({args.cleanup}): "
+                  + ", ".join(f"{n} {_fmt(s['mae_deg'])}° (lag {_fmt(s['lag_ms'])} ms)"
+                              for n, s in rows[-1]["estimators"].items()), flush=True)
     except PlantError as problem:  # e.g. a speed the camera cannot record
         sys.stderr.write(f"error: {problem}\n")
         return 2
-    real = None if args.no_real else real_recordings_check(args.data, args.estimators)
+    real = None if args.no_real else real_recordings_check(args.data, args.estimators, **options)
     result = {"config": {"speeds_deg_s": args.speeds, "duration_s": args.duration, "estimators": args.estimators,
-                         "seed": args.seed, "settle_s": SETTLE_S, "max_lag_us": MAX_LAG_US, "lag_step_us": LAG_STEP_US},
-              "sweep": rows, "real": real,
+                         "seed": args.seed, "settle_s": SETTLE_S, "max_lag_us": MAX_LAG_US, "lag_step_us": LAG_STEP_US,
+                         "cleanup_rule": args.cleanup, "engine": args.engine},
+              "sweep": rows, "real": real, "raw_against_cpu": raw_against_cpu(rows),
               "goals": [{"goal": t, "passed": p} for t, p in goals(rows) + real_goals(real)]}
     _write_text(out / "accuracy.json", json.dumps(_json_ready(result), indent=1, allow_nan=False))
     _write_text(out / "accuracy.md", markdown_report(result))
-    plot_sweep(out / "accuracy.png", rows)
+    plot_sweep(out / "accuracy.png", rows, title=f"spiking network: {args.cleanup} clean-up")
     print(f"wrote {out / 'accuracy.json'}, {out / 'accuracy.md'}, {out / 'accuracy.png'}")
     return 0
 

@@ -1,10 +1,10 @@
 """The accuracy evaluation: scores against analytic cases, one short sweep, the command line.
 
-The full sweep (0–1500 °/s, both estimators, the issue's goals) is ``@pytest.mark.slow``.
+The full sweeps (0–1500 °/s, both estimators, the issue's goals; the ruler clean-up and the
+evidence clean-up, on the compiled kernel) are ``@pytest.mark.slow``.
 """
 
 import json
-import sys
 import types
 
 import numpy as np
@@ -20,16 +20,19 @@ def _ideal_record(speed_deg_s, duration_s, seed):
     return rotating_horizon_events(constant_speed(speed_deg_s, 0.0), duration_s, seed=seed, noise_rate_hz=5000)
 
 
-def _fake_snn(speed, lag_us=5000, step_deg=2.0):
-    """Stand-in for models.hough_snn: the true axial angle, delayed and quantised to 2° neurons."""
-    def estimate_angles_snn(events, width, height):
+def _fake_snn(speed, lag_us=5000, step_deg=2.0, calls=None):
+    """Stand-in for the spiking network (``va._run_spiking_network``): the true axial angle,
+    delayed and quantised to 2° neurons; ``calls`` (a list) collects the (rule, engine) asked for."""
+    def run_spiking_network(events, width, height, cleanup_rule, engine):
+        if calls is not None:
+            calls.append((cleanup_rule, engine))
         t_raw = np.arange(50, int(events["t"][-1]) + 50, 50)
         raw = wrap_axial(np.round(speed * (t_raw - lag_us) * 1e-6 / step_deg) * step_deg)
         t_1khz = np.arange(1000, int(events["t"][-1]) + 1000, 1000)
         smooth = wrap_axial(speed * (t_1khz - lag_us) * 1e-6)
         return t_raw, raw, t_1khz, smooth
 
-    return types.SimpleNamespace(estimate_angles_snn=estimate_angles_snn)
+    return run_spiking_network
 
 
 def test_scores_of_a_delayed_estimate_are_its_lag_and_no_error():
@@ -76,15 +79,9 @@ def short_sweep():
     """CPU and a stand-in network on the ideal disk at 0 and 900 °/s, 0.12 s each."""
     rows = []
     for speed in (0.0, 900.0):
-        saved = sys.modules.get("models.hough_snn")
-        sys.modules["models.hough_snn"] = _fake_snn(speed)
-        try:
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(va, "_run_spiking_network", _fake_snn(speed))
             rows.append(va.evaluate_speed(speed, 0.12, ("snn", "cpu"), seed=1, record=_ideal_record))
-        finally:
-            if saved is None:
-                del sys.modules["models.hough_snn"]
-            else:
-                sys.modules["models.hough_snn"] = saved
     return rows
 
 
@@ -120,6 +117,57 @@ def test_goals_and_report_are_rendered_from_the_rows(short_sweep):
     assert dict(checks)[next(t for t in texts if "snn_raw error below" in t)] is False
     report = va.markdown_report({"config": {"duration_s": 0.12}, "sweep": short_sweep, "real": None})
     assert "| 900 |" in report and "## Goals" in report
+    assert "ruler clean-up" in report  # the rule of a result without one is the default
+
+
+def test_raw_output_is_set_beside_the_cpu_baseline(short_sweep):
+    """The table for the goal "lower error than the CPU at 900 °/s and above": both errors modulo
+    180° with the lag, the same numbers as the rows (exactly)."""
+    comparison = va.raw_against_cpu(short_sweep)
+    assert [c["speed_deg_s"] for c in comparison] == [0.0, 900.0]
+    at_900 = comparison[1]
+    est = short_sweep[1]["estimators"]
+    assert at_900["cpu_mae_axial_deg"] == est["cpu"]["mae_axial_deg"]
+    assert at_900["snn_raw_mae_deg"] == est["snn_raw"]["mae_deg"]
+    assert at_900["snn_mae_deg"] == est["snn"]["mae_deg"]
+    # the stand-in's 5 ms lag at 900 °/s costs 4.5°, the CPU's 1.5 ms 1.35°: not below
+    assert at_900["snn_raw_mae_deg"] == pytest.approx(4.5, abs=0.6) and at_900["raw_below_cpu"] is False
+    assert comparison[0]["raw_below_cpu"] is None  # a still disk: the CPU has no estimate
+    report = va.markdown_report({"config": {"duration_s": 0.12, "cleanup_rule": "evidence"}, "sweep": short_sweep,
+                                 "real": None})
+    assert "## Raw 20 kHz read-out against the CPU baseline (evidence clean-up)" in report
+    row = next(line for line in report.splitlines() if line.startswith("| 900 | 1.") or line.startswith("| 900 | 0."))
+    assert row.endswith("| no |") and f"| {at_900['snn_raw_mae_deg']:.2f} |" in row
+
+
+def test_command_line_passes_the_cleanup_rule_and_records_it(tmp_path, monkeypatch):
+    calls = []
+    monkeypatch.setattr(va, "_run_spiking_network", _fake_snn(900.0, calls=calls))
+    out = tmp_path / "acc"
+    argv = ["--speeds", "900", "--duration", "0.08", "--no-real", "--out", str(out), "--cleanup", "evidence"]
+    assert va.main(argv) == 0
+    assert calls == [("evidence", "fast")]
+    result = json.loads((out / "accuracy.json").read_text())
+    assert result["config"]["cleanup_rule"] == "evidence" and result["config"]["engine"] == "fast"
+    assert result["sweep"][0]["cleanup_rule"] == "evidence"
+    raw = result["sweep"][0]["estimators"]["snn_raw"]
+    assert result["raw_against_cpu"][0]["snn_raw_mae_deg"] == raw["mae_deg"]
+    assert "(evidence clean-up)" in (out / "accuracy.md").read_text()
+    calls.clear()
+    assert va.main(argv[:-2] + ["--engine", "brian2"]) == 0
+    assert calls == [("ruler", "brian2")]  # the defaults: the ruler, and the engine asked for
+    from models.hough_snn import CLEANUP_RULES
+
+    cleanup = next(a for a in va.build_parser()._actions if a.dest == "cleanup")
+    assert tuple(cleanup.choices) == CLEANUP_RULES  # the command line offers every rule of the network
+    assert json.loads((out / "accuracy.json").read_text())["config"]["cleanup_rule"] == "ruler"
+
+
+def test_bad_network_options_are_refused_with_their_name():
+    with pytest.raises(va.VisionAccuracyError, match=r"evaluate_speed.cleanup_rule: must be one of ruler, evidence"):
+        va.evaluate_speed(900.0, 0.1, ("cpu",), cleanup_rule="votes", record=_ideal_record)
+    with pytest.raises(va.VisionAccuracyError, match=r"run_estimators.engine: must be one of fast, brian2 \(got 'gp"):
+        va.run_estimators(np.zeros(0), 240, 180, ("cpu",), engine="gpu")
 
 
 def test_principal_axis_recovers_the_rate_of_a_turning_line():
@@ -154,6 +202,7 @@ def test_command_line_writes_json_markdown_and_plot(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv, expected", [(["--speeds", "fast"], "--speeds"), (["--duration", "0.01"], "--duration"),
                                             (["--estimators", "gpu"], "--estimators"),
+                                            (["--cleanup", "votes"], "--cleanup"), (["--engine", "gpu"], "--engine"),
                                             (["--data", "/nonexistent/shared/data"], "--data")])
 def test_command_line_refuses_bad_options(argv, expected, tmp_path, capsys):
     try:
@@ -167,7 +216,8 @@ def test_command_line_refuses_bad_options(argv, expected, tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def full_sweep_goals():
-    """Both estimators on the simulated camera, 0–1500 °/s, 0.5 s each (several minutes)."""
+    """Both estimators on the simulated camera, 0–1500 °/s, 0.5 s each, the ruler clean-up on the
+    compiled kernel (about 15 s)."""
     from models.brian_setup import configure_brian
 
     configure_brian()
@@ -175,10 +225,11 @@ def full_sweep_goals():
     return va.goals(rows)
 
 
-#: Goals the twin does not meet (measured 2026-12-14, see the issue notes): the 20 kHz read-out
-#: scatters 3-5° about the line (several Hough angles cross the threshold in one step and the
-#: clean-up picks by rank), and the 200-sample average that removes the scatter lags 5-6 ms,
-#: which at >= 900 °/s costs more than the CPU baseline's whole error (its lag is 1.5 ms).
+#: Goals the twin does not meet with the ruler clean-up, the default (measured 2026-12-14, see the
+#: issue notes): the 20 kHz read-out scatters 3-5° about the line (several Hough angles cross the
+#: threshold in one step and the clean-up picks by rank), and the 200-sample average that removes
+#: the scatter lags 5-6 ms, which at >= 900 °/s costs more than the CPU baseline's whole error (its
+#: lag is 1.5 ms). The evidence clean-up meets the read-out's goals (the test after these).
 UNMET_GOALS = ("snn (20 kHz read-out) within 2°", "below the CPU baseline")
 
 
@@ -196,6 +247,39 @@ def test_full_sweep_meets_the_goals_it_meets(full_sweep_goals):
 def test_full_sweep_spiking_estimate_beats_the_cpu_baseline_at_high_speed(full_sweep_goals):
     failed = [text for text, passed in full_sweep_goals if any(u in text for u in UNMET_GOALS) and not passed]
     assert not failed, failed
+
+
+@pytest.fixture(scope="module")
+def evidence_sweep():
+    """Both estimators, 300–1500 °/s, 0.5 s each, the evidence clean-up on the compiled kernel
+    (about 30 s): {speed: estimators}."""
+    from models.brian_setup import configure_brian
+
+    configure_brian()
+    rows = [va.evaluate_speed(speed, 0.5, ("snn", "cpu"), cleanup_rule="evidence") for speed in
+            (300.0, 600.0, 900.0, 1200.0, 1500.0)]
+    return {row["speed_deg_s"]: row["estimators"] for row in rows}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("speed", [900.0, 1200.0, 1500.0])
+def test_evidence_raw_output_beats_the_cpu_baseline_at_high_speed(evidence_sweep, speed):
+    """Issue 3's goal: the raw 20 kHz estimate's MAE, lag included, below the CPU baseline's, both
+    modulo 180° (strictly below; measured 0.99°, 0.99°, 1.10° against 1.31°, 1.72°, 2.13°)."""
+    est = evidence_sweep[speed]
+    assert est["snn_raw"]["mae_deg"] < est["cpu"]["mae_axial_deg"]
+    assert est["snn_raw"]["fraction_with_estimate"] == 1.0  # an estimate at every step
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("speed", [300.0, 600.0, 900.0, 1200.0])
+def test_evidence_raw_output_within_2_degrees(evidence_sweep, speed):
+    """Issue 3's goal: the raw 20 kHz estimate within 2° of the truth from 300 to 1200 °/s, lag
+    included (so also after it; measured 0.95–1.08°); its lag is at most 0.5 ms (measured 0.25–0.35 ms)."""
+    raw = evidence_sweep[speed]["snn_raw"]
+    assert raw["mae_deg"] <= 2.0
+    assert raw["mae_lag_corrected_deg"] <= raw["mae_deg"] <= 2.0
+    assert raw["lag_ms"] <= 0.5
 
 
 def _spin_between_still_parts():
