@@ -277,7 +277,9 @@ def describe_network(obj, label=""):
     description = NetworkDescription(label=label)
     synapse_objects = []
     network_names = {item.name for item in network.objects}
-    for item in network.objects:
+    # Brian2 keeps a network's objects in a set: sort them by name so that the description, the
+    # mapping and the reports come out in the same order in every run
+    for item in sorted(network.objects, key=lambda obj: obj.name):
         if isinstance(item, b2.Synapses):
             synapse_objects.append(item)
         elif isinstance(item, b2.NeuronGroup) and hasattr(item, "_lif"):

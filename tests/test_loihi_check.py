@@ -109,6 +109,18 @@ def test_paper_networks_fit_a_two_chip_kapoho_bay(paper_networks):
     assert any(e["expressible"] for k, e in learning.items() if not k.startswith("paper"))
 
 
+def test_description_order_does_not_depend_on_the_run(paper_networks):
+    # Brian2 keeps a network's objects in a set; the description (and so every report) lists
+    # them by name, the same in every process
+    from loihi_constraints.describe import describe_network
+
+    vision, _, _ = paper_networks
+    description = describe_network(vision)
+    assert list(description.groups) == sorted(description.groups)
+    names = [s.name for s in description.synapses]
+    assert names == sorted(names) and len(names) >= 3
+
+
 def test_check_never_runs_the_network(paper_networks):
     vision, _, _ = paper_networks
     check(vision)
