@@ -13,6 +13,11 @@ the rules other than the default are measured too (rows named after the rule).
 Goals (the issue's): a real-time factor of at most 0.1 at 1200 °/s on one core, and at least
 10 M events per second (the sensor's own read-out rate).
 
+The closed loop's calling pattern is measured too (issue 7): 1 ms calls of 21 samples (the
+plant's 50 µs sub-steps) while the drone follows the disk, so that the horizon moves slowly
+relative to the camera (:func:`tracking_trajectory`); goal: the camera's share of the closed
+loop at most 0.03 s per simulated second.
+
 Run: ``python -m benchmarks.camera [--quick]``.
 """
 
@@ -24,9 +29,15 @@ import numpy as np
 
 from plant.camera import CameraParameters, EventCamera, spinning_disk_angle_deg
 
-__all__ = ["run"]
+__all__ = ["run", "tracking_trajectory"]
 
 SPEEDS_DEG_S = (0.0, 300.0, 1200.0)
+#: The closed loop's calls: samples per 1 ms call (the plant's 50 µs sub-steps and the call's start).
+LOOP_SAMPLES_PER_CALL = 21
+#: Seen horizon of the tracking trajectory [chosen: like the closed loop's 2 s trial at 1200 °/s,
+#: whose camera gives 146 k events/s]: drift (°/s), wobble amplitude (°) and frequency (Hz), and
+#: the sample jitter (°, standard deviation) of a drone following the disk.
+TRACKING_DRIFT_DEG_S, TRACKING_WOBBLE_DEG, TRACKING_WOBBLE_HZ, TRACKING_JITTER_DEG = 80.0, 2.0, 1.5, 0.005
 #: Repetitions of each measurement (the fastest is kept), full and quick runs.
 REPEATS, REPEATS_QUICK = 3, 1
 
@@ -45,6 +56,48 @@ def _time_camera(params, speed_deg_s, duration_s, call_us, warm_up_s=0.05):
         stop = min(start + step, len(t_us) - 1)
         n_events += len(camera.events_until(t_us[start:stop + 1], angle[start:stop + 1]))
     return n_events, time.perf_counter() - wall0, time.process_time() - cpu0
+
+
+def tracking_trajectory(duration_s, seed=0):
+    """Samples (µs) and seen horizon angles (°) of a drone following the disk, 20 per ms."""
+    rng = np.random.default_rng(seed)
+    per_call = LOOP_SAMPLES_PER_CALL - 1
+    n = int(round(duration_s * 1000)) * per_call
+    t_us = np.rint(np.linspace(0.0, duration_s * 1e6, n + 1))
+    angle = (20.0 + TRACKING_DRIFT_DEG_S * t_us * 1e-6
+             + TRACKING_WOBBLE_DEG * np.sin(2.0 * np.pi * TRACKING_WOBBLE_HZ * t_us * 1e-6)
+             + rng.normal(0.0, TRACKING_JITTER_DEG, n + 1))
+    return t_us, angle
+
+
+def _time_tracking(params, duration_s, warm_up_s=0.05):
+    """The closed loop's pattern over ``duration_s`` after ``warm_up_s``; return (events, wall s, cpu s)."""
+    t_us, angle = tracking_trajectory(warm_up_s + duration_s)
+    per_call = LOOP_SAMPLES_PER_CALL - 1
+    EventCamera(params, seed=1).events_until(t_us[:per_call + 1], angle[:per_call + 1])   # load the kernels
+    camera = EventCamera(params, seed=0)
+    first = int(round(warm_up_s * 1000)) * per_call
+    for start in range(0, first, per_call):
+        camera.events_until(t_us[start:start + per_call + 1], angle[start:start + per_call + 1])
+    n_events = 0
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    for start in range(first, len(t_us) - 1, per_call):
+        n_events += len(camera.events_until(t_us[start:start + per_call + 1], angle[start:start + per_call + 1]))
+    return n_events, time.perf_counter() - wall0, time.process_time() - cpu0
+
+
+def _tracking_rows(duration_s, repeats):
+    """Rows of the closed loop's calling pattern (default sensor)."""
+    runs = [_time_tracking(CameraParameters(), duration_s) for _ in range(repeats)]
+    n_events, wall_s, cpu_s = runs[0][0], min(run[1] for run in runs), min(run[2] for run in runs)
+    name = f"camera, closed-loop pattern (1 ms calls, {LOOP_SAMPLES_PER_CALL} samples), RTF"
+    note = (f"drone following the disk: seen horizon drifting {TRACKING_DRIFT_DEG_S:g} deg/s, wobbling "
+            f"{TRACKING_WOBBLE_DEG:g} deg at {TRACKING_WOBBLE_HZ:g} Hz, jitter {TRACKING_JITTER_DEG:g} deg; "
+            f"{n_events / duration_s / 1e3:.0f} k events/s; {duration_s:g} s simulated, best of {repeats}")
+    return [{"name": name, "value": cpu_s / duration_s, "unit": "cpu/sim", "goal": "<= 0.03",
+             "note": note + "; CPU time of this process"},
+            {"name": name + " (wall)", "value": wall_s / duration_s, "unit": "wall/sim", "goal": "<= 0.03",
+             "note": note + "; counts other processes on a shared machine"}]
 
 
 def _fastest(params, speed_deg_s, duration_s, call_us, repeats):
@@ -97,6 +150,7 @@ def run(quick=False):
                                  "unit": "M events/CPU s", "goal": goal_rate, "note": note})
                     rows.append({"name": f"{name}: events generated (wall)", "value": n_events / wall_s / 1e6,
                                  "unit": "M events/wall s", "goal": goal_rate, "note": note})
+    rows.extend(_tracking_rows(duration_s, repeats))
     return rows
 
 

@@ -43,11 +43,33 @@ an atomic operation at each call or iteration. Hence:
 
 None of this changes an event: the arithmetic of every time, reference and comparison is the
 same, operation for operation, as in the straightforward form (no ``fastmath``).
+
+One pass per call
+-----------------
+The closed loop asks for 1 ms at a time in 21 samples while the drone follows the disk, so the
+horizon barely moves relative to the camera: :func:`advance`, segment by segment, visits the
+~360 pixels near the edge 21 times per call although only a few of them fire. The camera
+therefore runs :func:`step` (one dispatch per call: :func:`prepare_trajectory`,
+:func:`advance_call`, :func:`finish`). :func:`advance_call` gives :func:`advance`'s events, in
+:func:`advance`'s order, from one pass: each pixel near the edge walks the call's segments in
+time order with :func:`advance`'s arithmetic, and is not visited at all in a segment (or a
+call) while the horizon stays in the pixel's *safe interval*, the angles over which its
+intensity provably stays strictly between its two levels (:func:`_safe_reach`). The events are
+then put into :func:`advance`'s order (:func:`_order_events`). Where the horizon moves fast
+relative to the sampling (1 ms samples at 300 °/s and more) :func:`advance`'s cheaper visits win,
+so :func:`step` switches to it there and back (:data:`BY_SEGMENT_ABOVE_RAD`). :func:`advance` alone
+is also the reference (``EventCamera._one_pass = False``); the tests check that both give the same
+events, switches included.
 """
 
 import math
 
 import numpy as np
+
+from plant.events import EVENT_DTYPE
+
+#: The event record the kernels write (:data:`plant.events.EVENT_DTYPE`).
+EVENT_RECORD = EVENT_DTYPE
 
 try:  # Numba is optional: the same code runs uncompiled without it.
     from numba import njit
@@ -63,8 +85,9 @@ except ImportError:  # pragma: no cover - exercised only where numba is absent
         return lambda function: function
 
 
-__all__ = ["HAVE_NUMBA", "STATE_COLUMNS", "pixel_code", "advance", "finish", "sort_by_tick", "prepare_trajectory",
-           "events_bound_per_pixel_segment"]
+__all__ = ["HAVE_NUMBA", "STATE_COLUMNS", "PIXEL_INT_COLUMNS", "STEP_FLOATS", "BY_SEGMENT_ABOVE_RAD", "pixel_code",
+           "advance", "advance_call", "start_one_pass", "to_one_pass", "to_segment_by_segment", "step", "finish",
+           "sort_by_tick", "prepare_trajectory", "noise_events", "events_bound_per_pixel_segment"]
 
 _HALF_PI = 0.5 * math.pi
 _INV_PI = 1.0 / math.pi
@@ -72,10 +95,14 @@ _INV_PI = 1.0 / math.pi
 
 #: Columns of the per-pixel state array (one 64-byte row per pixel, so that visiting a pixel
 #: touches one cache line): polar radius (px), polar angle (rad), reference intensity, time the
-#: refractory period ends (µs), ON and OFF threshold gains, current intensity, and the mark of the
-#: last segment that swept the pixel.
-STATE_COLUMNS = ("rho", "phi", "ref", "ready", "gain_on", "gain_off", "intensity", "mark")
-_RHO, _PHI, _REF, _READY, _GAIN_ON, _GAIN_OFF, _INTENSITY, _MARK = range(8)
+#: refractory period ends (µs), ON and OFF threshold gains, current intensity, and, for
+#: :func:`advance_call`, the horizon angle at which that intensity was computed (rad; NaN while
+#: it is the scene's own value), for :func:`advance` the mark of the last segment that swept it.
+STATE_COLUMNS = ("rho", "phi", "ref", "ready", "gain_on", "gain_off", "intensity", "theta_at")
+_RHO, _PHI, _REF, _READY, _GAIN_ON, _GAIN_OFF, _INTENSITY, _THETA_AT = range(8)
+#: :func:`advance` (segment by segment) keeps the mark of the last segment that swept a pixel in
+#: the last column; :func:`advance_call` the angle of the cached intensity (:func:`start_one_pass`).
+_MARK = _THETA_AT
 
 
 def events_bound_per_pixel_segment(log_contrast, threshold_min):
@@ -787,3 +814,947 @@ def prepare_trajectory(t, angle_deg, theta_now, last_angle_deg, max_segment_rad)
         seg_theta[k] = theta[i + 1]
         k += 1
     return TRAJECTORY_OK, 0, seg_t, seg_theta
+
+
+# ----------------------------------------------------------------------------------------------
+# One pass per call (see the module's docstring)
+
+#: Columns of the per-pixel integer array of :func:`advance_call`: the pixel's band and its key
+#: in the pending list (−1 when not pending).
+PIXEL_INT_COLUMNS = ("band", "pending_key")
+_BAND, _PENDING_KEY = range(2)
+#: Key offset of the events of swept pixels (above every pending-list key), see :func:`advance_call`.
+_SWEPT_KEY = 1 << 62
+#: Margin of the safe intervals in signed distance, px [chosen]: far above the rounding of
+#: ``ρ sin ψ`` (about 1e-13 px) and far below anything that matters (1e-7 of a pixel).
+_SAFE_MARGIN_PX = 1e-7
+# Kinds of a band's range in one segment.
+_RANGE_NONE, _RANGE_FULL, _RANGE_PLAIN, _RANGE_WRAP = 0, 1, 2, 3
+
+
+@njit(cache=True, error_model="numpy")
+def _intensity_of_distance(s, ramp_width, dark, bright):
+    """:func:`_intensity` from the signed distance ``s = ρ sin ψ`` (the same operations)."""
+    c = s * (1.0 / ramp_width) + 0.5
+    if c < 0.0:
+        c = 0.0
+    elif c > 1.0:
+        c = 1.0
+    return bright + (dark - bright) * c
+
+
+@njit(cache=True, error_model="numpy")
+def _level_gaps(s, level_on, level_off, ramp_width, bright, inverse_span):
+    """How far a pixel at signed distance ``s`` (px) is from reaching its levels, px.
+
+    The intensity is a non-increasing function of ``s`` (:func:`_intensity_of_distance`): ON fires
+    once ``s`` falls to the distance where the intensity reaches ``level_on``, OFF once it rises
+    to the one of ``level_off``. Returns ``(below, above)``: how far ``s`` may fall and rise while
+    staying :data:`_SAFE_MARGIN_PX` clear of both (``inf`` where a level cannot be reached,
+    negative where the pixel is already within the margin).
+    """
+    below = math.inf
+    above = math.inf
+    c_on = (bright - level_on) * inverse_span      # ON fires where the ramp fraction c <= c_on
+    if c_on >= 1.0:
+        return -1.0, -1.0
+    if c_on >= -1e-9:
+        below = s - (ramp_width * (max(c_on, 0.0) - 0.5) + _SAFE_MARGIN_PX)
+    c_off = (bright - level_off) * inverse_span    # OFF fires where c >= c_off
+    if c_off <= 0.0:
+        return -1.0, -1.0
+    if c_off <= 1.0 + 1e-9:
+        above = (ramp_width * (min(c_off, 1.0) - 0.5) - _SAFE_MARGIN_PX) - s
+    return below, above
+
+
+@njit(cache=True, error_model="numpy")
+def _safe_reach(s, psi, rho, level_on, level_off, ramp_width, bright, inverse_span):
+    """How far (rad) the horizon may turn down and up before the pixel may reach a level.
+
+    ``s = ρ sin ψ`` at the horizon's present angle θ (ψ = φ − θ). While the horizon stays in
+    ``[θ − down, θ + up]`` the pixel's signed distance stays strictly between the distances of its
+    two levels (by :data:`_SAFE_MARGIN_PX`), so it cannot fire, nor would any of :func:`advance`'s
+    arithmetic change its reference. Bounds: ``|ds/dθ| <= ρ`` (both ways); and, for the level
+    the distance moves away from (``ds/dθ = −c``, ``c = ρ cos ψ``, whose sign is that of
+    ``(−1)^k`` for ψ within π/2 of ``kπ``), ``s(θ ± δ) = s ∓ c·δ + r`` with ``|r| <= (|s| + 1)·δ²/2``
+    for ``ρδ <= 1`` (``|d²s/dθ²| = |s|``), so it does not come back while ``δ <= |c| / ((|s| + 1)/2)``.
+    Returns negatives when already within the margin of a level.
+    """
+    below, above = _level_gaps(s, level_on, level_off, ramp_width, bright, inverse_span)
+    if below <= 0.0 or above <= 0.0:
+        return -1.0, -1.0
+    if rho <= 0.0:
+        return math.inf, math.inf
+    shrink = 1.0 - 1e-9
+    inverse_rho = 1.0 / rho
+    if abs(s) > 0.5 * rho:    # near a turning point of s: no direction, the Lipschitz bound only
+        lipschitz = min(below, above) * inverse_rho * shrink
+        return lipschitz, lipschitz
+    # The level s moves away from: s(θ ± δ) comes back towards it by at most r − |c|·δ <= 0 for
+    # δ <= |c| / ((|s| + 1)/2), where |c| = √(ρ² − s²) >= 0.86 ρ (|s| <= ρ/2); within ρδ <= 1.
+    unreached = min(0.86 * rho / (0.5 * (abs(s) + 1.0)), inverse_rho)
+    away_below = max(below * inverse_rho, unreached)
+    away_above = max(above * inverse_rho, unreached)
+    if math.floor(psi * _INV_PI + 0.5) % 2 == 0:    # cos ψ > 0: s falls as θ rises
+        up = min(below * inverse_rho, away_above)
+        down = min(above * inverse_rho, away_below)
+    else:
+        up = min(above * inverse_rho, away_below)
+        down = min(below * inverse_rho, away_above)
+    return down * shrink, up * shrink
+
+
+@njit(cache=True, error_model="numpy")
+def _set_safe(safe, i, theta, down, up):
+    """Store the safe interval ``[theta − down, theta + up]`` of pixel ``i`` (empty when negative)."""
+    if down < 0.0 or up < 0.0:
+        safe[i, 0] = math.inf
+        safe[i, 1] = -math.inf
+    else:
+        safe[i, 0] = theta - down
+        safe[i, 1] = theta + up
+
+
+@njit(cache=True, error_model="numpy")
+def start_one_pass(state, safe, scene_intensity, theta, ramp_width, dark, bright):
+    """State of :func:`advance_call` for pixels adapted to the scene at angle ``theta`` (rad).
+
+    ``state``'s reference and intensity columns hold the scene's intensity (``scene_intensity``,
+    band order). A pixel's intensity is kept *lazily*: column ``theta_at`` holds the angle at which
+    the cached intensity was computed by the kernel's formula (the intensity at any later
+    segment boundary is that formula at the boundary's angle, see :func:`advance_call`); NaN marks
+    the scene's own value, kept until the pixel is first swept (it may differ from the kernel's
+    formula in the last bit); such a pixel gets an empty safe interval (:func:`advance_call`
+    walks it until it is first swept). The others get their safe intervals (:func:`_safe_reach`).
+    """
+    for i in range(state.shape[0]):
+        psi = state[i, _PHI] - theta
+        s = state[i, _RHO] * math.sin(psi)
+        value = _intensity_of_distance(s, ramp_width, dark, bright)
+        state[i, _INTENSITY] = scene_intensity[i]
+        state[i, _THETA_AT] = theta if value == scene_intensity[i] else math.nan
+        ref = state[i, _REF]
+        if value != scene_intensity[i]:     # walked until first swept (an empty safe interval)
+            _set_safe(safe, i, theta, -1.0, -1.0)
+            continue
+        down, up = _safe_reach(s, psi, state[i, _RHO], ref * state[i, _GAIN_ON],
+                               ref * state[i, _GAIN_OFF], ramp_width, bright, 1.0 / (bright - dark))
+        _set_safe(safe, i, theta, down, up)
+
+
+@njit(cache=True, error_model="numpy")
+def _band_range(low, high, delta, start, stop):
+    """A band's swept range for the horizon between ``low`` and ``high`` (rad), as :func:`advance` finds it.
+
+    Returns ``(kind, a0, a1)``: the pixels with axial angle in ``[a0, a1]`` (:data:`_RANGE_PLAIN`),
+    or ``>= a0`` and then ``<= a1 − π`` (:data:`_RANGE_WRAP`, in that order), or all
+    (:data:`_RANGE_FULL`), or none.
+    """
+    if stop <= start:
+        return _RANGE_NONE, 0.0, 0.0
+    width = high - low + 2.0 * delta
+    if width >= math.pi:
+        return _RANGE_FULL, 0.0, 0.0
+    a0 = _wrap_pi(low - delta)
+    a1 = a0 + width
+    if a1 <= math.pi:
+        return _RANGE_PLAIN, a0, a1
+    return _RANGE_WRAP, a0, a1 - math.pi
+
+
+@njit(cache=True, error_model="numpy")
+def _grow(buffer, n, capacity):
+    """``buffer`` with room for ``capacity`` entries, its first ``n`` kept."""
+    if capacity <= buffer.shape[0]:
+        return buffer
+    grown = np.empty((capacity,) + buffer.shape[1:], dtype=buffer.dtype)
+    grown[:n] = buffer[:n]
+    return grown
+
+
+@njit(cache=True, error_model="numpy")
+def _order_events(gen_t, gen_code, n_gen, n_seg):
+    """The order of events ``0:n_gen`` by (segment, µs tick, key), stable.
+
+    ``gen_code[:, 1]`` is the segment, ``gen_code[:, 2]`` the key. A counting sort on the segment,
+    then within each segment an insertion sort on (tick, key) where it has few events, else a
+    counting sort on the tick (a stable merge sort where the ticks are sparse) followed by an
+    insertion sort on the key within each tick.
+    """
+    order = np.empty(n_gen, dtype=np.int64)
+    if n_gen == 0:
+        return order
+    ticks = np.empty(n_gen, dtype=np.int64)
+    counts = np.zeros(n_seg + 1, dtype=np.int64)
+    for e in range(n_gen):
+        ticks[e] = int(math.floor(gen_t[e]))
+        counts[gen_code[e, 1] + 1] += 1
+    for q in range(n_seg):
+        counts[q + 1] += counts[q]
+    for e in range(n_gen):
+        q = gen_code[e, 1]
+        order[counts[q]] = e
+        counts[q] += 1
+    begin = 0
+    for q in range(n_seg):
+        end = counts[q]
+        m = end - begin
+        if m <= 32:
+            for a in range(begin + 1, end):
+                e = order[a]
+                tick_e = ticks[e]
+                key_e = gen_code[e, 2]
+                j = a
+                while j > begin:
+                    f = order[j - 1]
+                    if ticks[f] < tick_e or (ticks[f] == tick_e and gen_code[f, 2] <= key_e):
+                        break
+                    order[j] = f
+                    j -= 1
+                order[j] = e
+        else:
+            tick_min = ticks[order[begin]]
+            tick_max = tick_min
+            for a in range(begin, end):
+                tick_min = min(tick_min, ticks[order[a]])
+                tick_max = max(tick_max, ticks[order[a]])
+            n_ticks = tick_max - tick_min + 1
+            segment = order[begin:end].copy()
+            if n_ticks <= 4 * m + 64:
+                tick_counts = np.zeros(n_ticks + 1, dtype=np.int64)
+                for a in range(m):
+                    tick_counts[ticks[segment[a]] - tick_min + 1] += 1
+                for k in range(n_ticks):
+                    tick_counts[k + 1] += tick_counts[k]
+                for a in range(m):
+                    e = segment[a]
+                    k = ticks[e] - tick_min
+                    order[begin + tick_counts[k]] = e
+                    tick_counts[k] += 1
+            else:
+                segment_ticks = np.empty(m, dtype=np.int64)
+                for a in range(m):
+                    segment_ticks[a] = ticks[segment[a]]
+                by_tick = np.argsort(segment_ticks, kind="mergesort")
+                for a in range(m):
+                    order[begin + a] = segment[by_tick[a]]
+            # Within each tick, an insertion sort on the key (stable; a tick holds few events).
+            a = begin
+            while a < end:
+                run_end = a + 1
+                while run_end < end and ticks[order[run_end]] == ticks[order[a]]:
+                    run_end += 1
+                for c in range(a + 1, run_end):
+                    e = order[c]
+                    key_e = gen_code[e, 2]
+                    j = c
+                    while j > a and gen_code[order[j - 1], 2] > key_e:
+                        order[j] = order[j - 1]
+                        j -= 1
+                    order[j] = e
+                a = run_end
+        begin = end
+    return order
+
+
+@njit(cache=True, error_model="numpy")
+def advance_call(seg_t, seg_theta, state, safe, band_alpha, band_pixels, band_offsets, band_delta, pixel_ints,
+                 lists, counters, settings, gen_t, gen_code, gen_p, out_t, out_pixel, out_p):
+    """:func:`advance` over all segments of one call in one pass: the same events, in the same order.
+
+    Parameters
+    ----------
+    seg_t, seg_theta, state, band_alpha, band_pixels, band_offsets, band_delta
+        As for :func:`advance`; ``state``'s last column is ``theta_at`` (:func:`start_one_pass`).
+    safe : float64 array, shape (n_pixels, 2)
+        Each pixel's safe interval of unwrapped horizon angle, rad: while the horizon stays in it
+        the pixel's intensity stays strictly between its two levels (:func:`_safe_reach`).
+        A pending pixel, and one still holding the scene's intensity, has an empty interval.
+    pixel_ints : int64 array, shape (n_pixels, 2)
+        Columns :data:`PIXEL_INT_COLUMNS`.
+    lists : int64 array, shape (3, n_pixels)
+        Row 0: the pending pixels (``counters[0]`` of them, in any order: their keys give the
+        order); rows 1 and 2: scratch.
+    counters : int64 array
+        Pending pixels, segments so far (updated).
+    settings : float64 array
+        Refractory period (µs), drop rule (1.0 or 0.0), ramp width (px), dark and bright
+        reflectance, events bound per pixel and segment (the first entries of :data:`STEP_FLOATS`).
+    gen_t, gen_code, gen_p, out_t, out_pixel, out_p
+        Buffers (grown when too small): the events as the pixels give them (time, rows pixel
+        code / segment / order key, polarity), and ordered.
+
+    Returns
+    -------
+    gen_t, gen_code, gen_p, out_t, out_pixel, out_p, n_out
+        The buffers and the number of events, ordered as :func:`advance` orders them.
+
+    Notes
+    -----
+    Per segment :func:`advance` visits the pending pixels the segment does not sweep (in the
+    pending list's order), then the swept pixels (band by band, each band's range in order),
+    and orders the segment's events by µs tick, stably. The pixels do not interact, so here each
+    pixel walks the segments in time order with exactly :func:`advance`'s arithmetic, and every
+    event carries its segment and the key of its pixel's place in that visiting order: for a
+    pending pixel not swept, its place in the pending list, which is the order of (segment it last
+    joined the list, its rank in that segment's sweep); for a swept pixel :data:`_SWEPT_KEY` plus
+    its rank in the segment's sweep. The events are then ordered by (segment, tick, key), stably.
+
+    A pixel need not be visited in a segment where it is not pending and the horizon stays in
+    its safe interval (it cannot reach a level, so :func:`advance` would change nothing but its
+    intensity). The intensity is kept lazily: once the kernel has computed it, the intensity at a
+    segment boundary is the kernel's formula at that boundary's angle (a pixel the horizon does
+    not sweep is saturated, the same value), so it is recomputed, bit for bit, when needed; where
+    the horizon is in the safe interval at a visited segment's start, the intensity there is
+    strictly between the levels and no comparison of :func:`advance`'s depends on its exact value
+    (a piece that ends between the levels too changes nothing), so a value between them stands in.
+    """
+    refractory = settings[0]
+    drop = settings[1] != 0.0
+    ramp_width = settings[2]
+    dark = settings[3]
+    bright = settings[4]
+    events_bound = int(settings[5])
+    inverse_span = 1.0 / (bright - dark)
+    n_bands = band_offsets.shape[0] - 1
+    n_seg = seg_t.shape[0] - 1
+    segment_base = counters[1]
+    counters[1] += n_seg
+
+    # 1. Per segment: its angle range, each band's swept range, the most events a pixel may give.
+    seg_low = np.empty(n_seg, dtype=np.float64)
+    seg_high = np.empty(n_seg, dtype=np.float64)
+    kinds = np.zeros((n_seg, n_bands), dtype=np.int64)
+    bounds = np.empty((n_seg, n_bands, 2), dtype=np.float64)
+    walk_bound = 0
+    low_all = seg_theta[0]
+    high_all = seg_theta[0]
+    moving = False
+    for s in range(n_seg):
+        theta_a = seg_theta[s]
+        theta_b = seg_theta[s + 1]
+        low = min(theta_a, theta_b)
+        high = max(theta_a, theta_b)
+        seg_low[s] = low
+        seg_high[s] = high
+        low_all = min(low_all, low)
+        high_all = max(high_all, high)
+        if theta_a != theta_b:
+            moving = True
+            for b in range(n_bands):
+                kind, a0, a1 = _band_range(low, high, band_delta[b], band_offsets[b], band_offsets[b + 1])
+                kinds[s, b] = kind
+                bounds[s, b, 0] = a0
+                bounds[s, b, 1] = a1
+        per_pixel = events_bound
+        if refractory > 0.0:
+            spaced = math.floor((seg_t[s + 1] - seg_t[s]) / refractory) + 2.0
+            if spaced < per_pixel:
+                per_pixel = int(spaced)
+        walk_bound += per_pixel
+
+    # 2. The pixels to walk: those some segment may sweep (a superset: every band's range for the
+    #    call's whole angle range, widened by a margin), unless provably quiet, and the pending.
+    candidates = lists[1]
+    n_candidates = 0
+    hull = np.zeros((n_bands, 4), dtype=np.int64)     # per band: the ranges [0, 1) and [2, 3)
+    if moving:
+        margin = 1e-9 + 1e-13 * max(abs(low_all), abs(high_all))
+        for b in range(n_bands):
+            start = band_offsets[b]
+            stop = band_offsets[b + 1]
+            kind, a0, a1 = _band_range(low_all - margin, high_all + margin, band_delta[b], start, stop)
+            if kind == _RANGE_NONE:
+                continue
+            lo1 = start
+            hi1 = stop
+            lo2 = start
+            hi2 = start
+            if kind == _RANGE_PLAIN:
+                lo1 = _search_left(band_alpha, start, stop, a0)
+                hi1 = _search_right(band_alpha, start, stop, a1)
+            elif kind == _RANGE_WRAP:
+                lo1 = _search_left(band_alpha, start, stop, a0)
+                hi2 = min(_search_right(band_alpha, start, stop, a1), lo1)
+            hull[b, 0] = lo1
+            hull[b, 1] = hi1
+            hull[b, 2] = lo2
+            hull[b, 3] = hi2
+            for part in range(2):
+                lo = lo1 if part == 0 else lo2
+                hi = hi1 if part == 0 else hi2
+                for i in range(lo, hi):
+                    # (A pending pixel, or one holding the scene's intensity, has an empty interval.)
+                    if safe[i, 0] <= low_all and high_all <= safe[i, 1]:
+                        continue
+                    candidates[n_candidates] = i
+                    n_candidates += 1
+    pending = lists[0]
+    for k in range(counters[0]):
+        i = pending[k]
+        b = pixel_ints[i, _BAND]
+        if not (hull[b, 0] <= i < hull[b, 1] or hull[b, 2] <= i < hull[b, 3]):
+            candidates[n_candidates] = i
+            n_candidates += 1
+
+    # 3. Each candidate walks the segments.
+    new_pending = lists[2]
+    n_new_pending = 0
+    n_gen = 0
+    c = 0
+    while c < n_candidates:
+        # Room for the next pixels' events, grown here (outside the pixel loop) when needed.
+        free = gen_t.shape[0] - n_gen
+        if free < walk_bound:
+            capacity = max(2 * gen_t.shape[0], n_gen + 64 * walk_bound + 1024)
+            gen_t = _grow(gen_t, n_gen, capacity)
+            gen_code = _grow(gen_code, n_gen, capacity)
+            gen_p = _grow(gen_p, n_gen, capacity)
+            free = gen_t.shape[0] - n_gen
+        c_stop = min(n_candidates, c + free // walk_bound)
+        for ci in range(c, c_stop):
+            i = candidates[ci]
+            b = pixel_ints[i, _BAND]
+            start = band_offsets[b]
+            n_band = band_offsets[b + 1] - start
+            alpha = band_alpha[i]
+            rho_i = state[i, _RHO]
+            phi_i = state[i, _PHI]
+            ref_i = state[i, _REF]
+            ready_i = state[i, _READY]
+            gain_on_i = state[i, _GAIN_ON]
+            gain_off_i = state[i, _GAIN_OFF]
+            cached_intensity = state[i, _INTENSITY]
+            cached_theta = state[i, _THETA_AT]
+            explicit = cached_theta != cached_theta
+            key = pixel_ints[i, _PENDING_KEY]
+            is_pending = key >= 0
+            safe_lo = safe[i, 0]
+            safe_hi = safe[i, 1]
+            image_index = band_pixels[i]
+            s = -1
+            while True:
+                s += 1
+                # Skip the segments in which the pixel provably stays quiet (not pending, the
+                # horizon within its safe interval): advance would change nothing but its intensity.
+                if not is_pending and not explicit:
+                    while s < n_seg and seg_low[s] >= safe_lo and seg_high[s] <= safe_hi:
+                        s += 1
+                if s >= n_seg:
+                    break
+                ta = seg_t[s]
+                tb = seg_t[s + 1]
+                theta_a = seg_theta[s]
+                theta_b = seg_theta[s + 1]
+                kind = kinds[s, b]
+                swept = False
+                rank = 2 * start + (i - start)
+                if kind == _RANGE_FULL:
+                    swept = True
+                elif kind == _RANGE_PLAIN:
+                    swept = alpha >= bounds[s, b, 0] and alpha <= bounds[s, b, 1]
+                elif kind == _RANGE_WRAP:
+                    if alpha >= bounds[s, b, 0]:
+                        swept = True
+                    elif alpha <= bounds[s, b, 1]:
+                        swept = True
+                        rank += n_band
+                if not swept:
+                    if not is_pending:
+                        continue
+                    # A pending pixel the segment does not sweep (advance's step 2).
+                    if (ready_i >= tb and not drop) or tb <= ta:
+                        continue
+                    if explicit:
+                        intensity_i = cached_intensity
+                    else:
+                        if cached_theta != theta_a:
+                            cached_intensity = _intensity_of_distance(rho_i * math.sin(phi_i - theta_a),
+                                                                      ramp_width, dark, bright)
+                            cached_theta = theta_a
+                        intensity_i = cached_intensity
+                    if drop:
+                        while True:
+                            polarity, ref_i = _deferred_event(intensity_i, ref_i, gain_on_i, gain_off_i)
+                            if polarity < 0:
+                                break
+                            if ta >= ready_i:
+                                gen_t[n_gen] = ta
+                                gen_p[n_gen] = polarity
+                                gen_code[n_gen, 0] = image_index
+                                gen_code[n_gen, 1] = s
+                                gen_code[n_gen, 2] = key
+                                n_gen += 1
+                                ready_i = ta + refractory
+                    else:
+                        t_from = ta if ta > ready_i else ready_i
+                        while t_from < tb:
+                            polarity, ref_i = _deferred_event(intensity_i, ref_i, gain_on_i, gain_off_i)
+                            if polarity < 0:
+                                break
+                            gen_t[n_gen] = t_from
+                            gen_p[n_gen] = polarity
+                            gen_code[n_gen, 0] = image_index
+                            gen_code[n_gen, 1] = s
+                            gen_code[n_gen, 2] = key
+                            n_gen += 1
+                            ready_i = t_from + refractory
+                            t_from = ready_i
+                    safe_lo = math.inf
+                    safe_hi = -math.inf
+                    if not (intensity_i >= ref_i * gain_on_i or intensity_i <= ref_i * gain_off_i):
+                        is_pending = False
+                        key = -1
+                    continue
+                # A swept pixel (advance's step 3).
+                event_key = _SWEPT_KEY + rank
+                if explicit or cached_theta == theta_a:
+                    intensity1 = cached_intensity
+                elif safe_lo <= theta_a <= safe_hi:
+                    # The intensity at theta_a is strictly between the levels: every comparison of
+                    # the piece's start below then comes out as with any value strictly between
+                    # them (a piece that ends between them too changes nothing), so one stands in.
+                    intensity1 = 0.5 * (ref_i * gain_on_i + ref_i * gain_off_i)
+                else:
+                    intensity1 = _intensity_of_distance(rho_i * math.sin(phi_i - theta_a), ramp_width, dark, bright)
+                psi_a = phi_i - theta_a
+                psi_b = phi_i - theta_b
+                dpsi = psi_b - psi_a
+                n_turns = 0
+                m_first = 0
+                m_step = 1
+                psi_low = 0.0
+                psi_high = 0.0
+                if dpsi != 0.0 and tb > ta:
+                    psi_low = min(psi_a, psi_b)
+                    psi_high = max(psi_a, psi_b)
+                    m_low = math.ceil((psi_low - _HALF_PI) * _INV_PI)
+                    m_high = math.floor((psi_high - _HALF_PI) * _INV_PI)
+                    n_turns = m_high - m_low + 1
+                    if dpsi > 0.0:
+                        m_first = m_low
+                    else:
+                        m_first = m_high
+                        m_step = -1
+                turn = 0
+                t1 = ta
+                psi1 = psi_a
+                distance2 = 0.0
+                last = False
+                while not last:
+                    last = True
+                    t2 = tb
+                    psi2 = psi_b
+                    while turn < n_turns:
+                        psi_turn = (m_first + m_step * turn) * math.pi + _HALF_PI
+                        turn += 1
+                        if psi_turn <= psi_low or psi_turn >= psi_high:
+                            continue
+                        t2 = ta + (psi_turn - psi_a) / dpsi * (tb - ta)
+                        psi2 = psi_turn
+                        last = False
+                        break
+                    distance2 = rho_i * math.sin(psi2)
+                    intensity2 = _intensity_of_distance(distance2, ramp_width, dark, bright)
+                    if t2 > t1 and intensity1 == intensity2 and drop:
+                        while True:
+                            polarity, ref_i = _deferred_event(intensity1, ref_i, gain_on_i, gain_off_i)
+                            if polarity < 0:
+                                break
+                            if t1 >= ready_i:
+                                gen_t[n_gen] = t1
+                                gen_p[n_gen] = polarity
+                                gen_code[n_gen, 0] = image_index
+                                gen_code[n_gen, 1] = s
+                                gen_code[n_gen, 2] = event_key
+                                n_gen += 1
+                                ready_i = t1 + refractory
+                    elif t2 > t1 and intensity1 == intensity2:
+                        t_from = t1 if t1 > ready_i else ready_i
+                        while t_from < t2:
+                            polarity, ref_i = _deferred_event(intensity1, ref_i, gain_on_i, gain_off_i)
+                            if polarity < 0:
+                                break
+                            gen_t[n_gen] = t_from
+                            gen_p[n_gen] = polarity
+                            gen_code[n_gen, 0] = image_index
+                            gen_code[n_gen, 1] = s
+                            gen_code[n_gen, 2] = event_key
+                            n_gen += 1
+                            ready_i = t_from + refractory
+                            t_from = ready_i
+                    elif t2 > t1 and drop:
+                        k = math.floor(0.5 * (psi1 + psi2) * _INV_PI + 0.5)
+                        sign = 1.0 if (k % 2) == 0 else -1.0
+                        scale = ramp_width / rho_i
+                        t_per_psi = (t2 - t1) / (psi2 - psi1)
+                        rising = intensity2 > intensity1
+                        while True:
+                            if rising:
+                                level = ref_i * gain_off_i
+                                if level < intensity1:
+                                    break
+                                polarity = 0
+                            else:
+                                level = ref_i * gain_on_i
+                                if level > intensity1:
+                                    break
+                                polarity = 1
+                            ref_i = level
+                            if t1 >= ready_i:
+                                gen_t[n_gen] = t1
+                                gen_p[n_gen] = polarity
+                                gen_code[n_gen, 0] = image_index
+                                gen_code[n_gen, 1] = s
+                                gen_code[n_gen, 2] = event_key
+                                n_gen += 1
+                                ready_i = t1 + refractory
+                        while True:
+                            if rising:
+                                level = ref_i * gain_on_i
+                                if level > intensity2:
+                                    break
+                                polarity = 1
+                                crossed_at_start = level <= intensity1
+                            else:
+                                level = ref_i * gain_off_i
+                                if level < intensity2:
+                                    break
+                                polarity = 0
+                                crossed_at_start = level >= intensity1
+                            if crossed_at_start:
+                                t_cross = t1
+                            else:
+                                t_cross = _crossing_time(level, t1, psi1, k, sign, scale, bright,
+                                                         inverse_span, t_per_psi, t2)
+                            if t_cross >= t2:
+                                break
+                            ref_i = level
+                            if t_cross >= ready_i:
+                                gen_t[n_gen] = t_cross
+                                gen_p[n_gen] = polarity
+                                gen_code[n_gen, 0] = image_index
+                                gen_code[n_gen, 1] = s
+                                gen_code[n_gen, 2] = event_key
+                                n_gen += 1
+                                ready_i = t_cross + refractory
+                    elif t2 > t1:
+                        k = math.floor(0.5 * (psi1 + psi2) * _INV_PI + 0.5)
+                        sign = 1.0 if (k % 2) == 0 else -1.0
+                        scale = ramp_width / rho_i
+                        t_per_psi = (t2 - t1) / (psi2 - psi1)
+                        rising = intensity2 > intensity1
+                        t_from = t1 if t1 > ready_i else ready_i
+                        while t_from < t2:
+                            if rising:
+                                level = ref_i * gain_off_i
+                                if level < intensity1:
+                                    break
+                                if level < intensity2:
+                                    if t_from > _crossing_time(level, t1, psi1, k, sign, scale, bright,
+                                                               inverse_span, t_per_psi, t2):
+                                        break
+                                polarity = 0
+                            else:
+                                level = ref_i * gain_on_i
+                                if level > intensity1:
+                                    break
+                                if level > intensity2:
+                                    if t_from > _crossing_time(level, t1, psi1, k, sign, scale, bright,
+                                                               inverse_span, t_per_psi, t2):
+                                        break
+                                polarity = 1
+                            gen_t[n_gen] = t_from
+                            gen_p[n_gen] = polarity
+                            gen_code[n_gen, 0] = image_index
+                            gen_code[n_gen, 1] = s
+                            gen_code[n_gen, 2] = event_key
+                            n_gen += 1
+                            ref_i = level
+                            ready_i = t_from + refractory
+                            t_from = ready_i
+                        while t_from < t2:
+                            if rising:
+                                level = ref_i * gain_on_i
+                                if level > intensity2:
+                                    break
+                                polarity = 1
+                                crossed_at_start = level <= intensity1
+                            else:
+                                level = ref_i * gain_off_i
+                                if level < intensity2:
+                                    break
+                                polarity = 0
+                                crossed_at_start = level >= intensity1
+                            if crossed_at_start:
+                                t_event = t_from
+                            else:
+                                t_event = _crossing_time(level, t1, psi1, k, sign, scale, bright,
+                                                         inverse_span, t_per_psi, t2)
+                                if t_event < t_from:
+                                    t_event = t_from
+                            if t_event >= t2:
+                                break
+                            gen_t[n_gen] = t_event
+                            gen_p[n_gen] = polarity
+                            gen_code[n_gen, 0] = image_index
+                            gen_code[n_gen, 1] = s
+                            gen_code[n_gen, 2] = event_key
+                            n_gen += 1
+                            ref_i = level
+                            ready_i = t_event + refractory
+                            t_from = ready_i
+                    intensity1 = intensity2
+                    t1 = t2
+                    psi1 = psi2
+                # The segment's end: the intensity is the formula's at theta_b from now on.
+                cached_intensity = intensity1
+                cached_theta = theta_b
+                explicit = False
+                if intensity1 >= ref_i * gain_on_i or intensity1 <= ref_i * gain_off_i:
+                    # (Re-)joins the pending list at the end, in the sweep's order.
+                    is_pending = True
+                    key = ((segment_base + s) << 32) + rank
+                    safe_lo = math.inf
+                    safe_hi = -math.inf
+                else:
+                    is_pending = False
+                    key = -1
+                    down, up = _safe_reach(distance2, psi_b, rho_i, ref_i * gain_on_i,
+                                           ref_i * gain_off_i, ramp_width, bright, inverse_span)
+                    if down < 0.0:
+                        safe_lo = math.inf
+                        safe_hi = -math.inf
+                    else:
+                        safe_lo = theta_b - down
+                        safe_hi = theta_b + up
+            # The pixel after the call.
+            if not is_pending and not explicit and safe_lo > safe_hi:
+                theta_end = seg_theta[n_seg]
+                psi_end = phi_i - theta_end
+                down, up = _safe_reach(rho_i * math.sin(psi_end), psi_end, rho_i,
+                                       ref_i * gain_on_i, ref_i * gain_off_i, ramp_width, bright, inverse_span)
+                if down >= 0.0:
+                    safe_lo = theta_end - down
+                    safe_hi = theta_end + up
+            state[i, _REF] = ref_i
+            state[i, _READY] = ready_i
+            state[i, _INTENSITY] = cached_intensity
+            state[i, _THETA_AT] = cached_theta
+            safe[i, 0] = safe_lo
+            safe[i, 1] = safe_hi
+            pixel_ints[i, _PENDING_KEY] = key
+            if is_pending:
+                new_pending[n_new_pending] = i
+                n_new_pending += 1
+        c = c_stop
+    for k in range(n_new_pending):
+        pending[k] = new_pending[k]
+    counters[0] = n_new_pending
+
+    # 4. Order the events by (segment, tick, key), stably (:func:`_order_events`).
+    if out_t.shape[0] < n_gen:
+        out_t = np.empty(n_gen, dtype=np.float64)
+        out_pixel = np.empty(n_gen, dtype=np.int64)
+        out_p = np.empty(n_gen, dtype=np.int8)
+    order = _order_events(gen_t, gen_code, n_gen, n_seg)
+    for a in range(n_gen):
+        e = order[a]
+        out_t[a] = gen_t[e]
+        out_pixel[a] = gen_code[e, 0]
+        out_p[a] = gen_p[e]
+    return gen_t, gen_code, gen_p, out_t, out_pixel, out_p, n_gen
+
+
+@njit(cache=True, error_model="numpy")
+def to_segment_by_segment(state, lists, pixel_ints, counters, theta, ramp_width, dark, bright):
+    """Turn :func:`advance_call`'s state into :func:`advance`'s, the horizon at ``theta`` (rad).
+
+    The lazy intensities are written out (the kernel's formula at ``theta``, see
+    :func:`advance_call`), the marks cleared, and the pending list put into its order (by key).
+    """
+    for i in range(state.shape[0]):
+        theta_at = state[i, _THETA_AT]
+        if theta_at == theta_at and theta_at != theta:
+            state[i, _INTENSITY] = _intensity_of_distance(state[i, _RHO] * math.sin(state[i, _PHI] - theta),
+                                                          ramp_width, dark, bright)
+        state[i, _MARK] = 0.0
+    n_pending = counters[0]
+    pending = lists[0]
+    keys = np.empty(n_pending, dtype=np.int64)
+    for k in range(n_pending):
+        keys[k] = pixel_ints[pending[k], _PENDING_KEY]
+    order = np.argsort(keys, kind="mergesort")
+    in_order = np.empty(n_pending, dtype=np.int64)
+    for k in range(n_pending):
+        in_order[k] = pending[order[k]]
+    for k in range(n_pending):
+        pending[k] = in_order[k]
+        pixel_ints[in_order[k], _PENDING_KEY] = -1
+
+
+@njit(cache=True, error_model="numpy")
+def to_one_pass(state, safe, lists, pixel_ints, counters, theta, ramp_width, dark, bright):
+    """Turn :func:`advance`'s state into :func:`advance_call`'s, the horizon at ``theta`` (rad).
+
+    A pixel whose intensity is the kernel's formula at ``theta`` keeps it lazily, any other keeps
+    its value until it is next swept (as :func:`start_one_pass`); the pending list's order becomes
+    its keys; the safe intervals are computed afresh (empty for pending pixels).
+    """
+    n_pending = counters[0]
+    pending = lists[0]
+    for k in range(n_pending):
+        pixel_ints[pending[k], _PENDING_KEY] = k      # below every key a later segment gives
+    inverse_span = 1.0 / (bright - dark)
+    for i in range(state.shape[0]):
+        psi = state[i, _PHI] - theta
+        s = state[i, _RHO] * math.sin(psi)
+        value = _intensity_of_distance(s, ramp_width, dark, bright)
+        if value == state[i, _INTENSITY]:
+            state[i, _THETA_AT] = theta
+        else:
+            state[i, _THETA_AT] = math.nan
+        if value != state[i, _INTENSITY] or pixel_ints[i, _PENDING_KEY] >= 0:
+            _set_safe(safe, i, theta, -1.0, -1.0)
+            continue
+        ref = state[i, _REF]
+        down, up = _safe_reach(s, psi, state[i, _RHO], ref * state[i, _GAIN_ON], ref * state[i, _GAIN_OFF],
+                               ramp_width, bright, inverse_span)
+        _set_safe(safe, i, theta, down, up)
+
+
+#: Entries of the float array :func:`step` reads and updates: the sensor's settings (those of
+#: :func:`advance_call`), then the camera's running values.
+STEP_FLOATS = ("refractory_us", "drop", "ramp_width_px", "dark", "bright", "events_bound", "max_segment_rad",
+               "bus_interval_us", "buffer_capacity", "theta_rad", "last_angle_deg", "bus_last_us", "motion_rad",
+               "by_segment")
+_F_MAX_SEGMENT, _F_BUS_INTERVAL, _F_CAPACITY, _F_THETA, _F_LAST_ANGLE, _F_BUS_LAST, _F_MOTION, _F_BY_SEGMENT = \
+    range(6, 14)
+#: :func:`step` runs :func:`advance` (segment by segment) instead of :func:`advance_call` while the
+#: horizon sweeps more than this per trajectory segment (rad, a running mean over about 8 calls)
+#: [chosen: :func:`advance_call` saves visiting a pixel once per segment but costs more per visit;
+#: measured, it is the faster one for the closed loop's 1 ms calls of 21 samples (0.004-0.015° per
+#: segment), the slower one for 1 ms samples at 300 °/s and more (0.3° per segment)], and back
+#: below half of it (hysteresis: a switch converts the state of all pixels, about 1 ms).
+BY_SEGMENT_ABOVE_RAD = math.radians(0.1)
+_MOTION_WEIGHT = 0.125
+#: Where :func:`step` keeps the unwrapped horizon angle (rad) and the caller's last angle (degrees).
+F_THETA, F_LAST_ANGLE = _F_THETA, _F_LAST_ANGLE
+#: Smallest event buffer :func:`step` starts a call with (events; grown when too small).
+_MIN_CAPACITY = 1024
+
+
+@njit(cache=True, error_model="numpy")
+def step(t, angle_deg, state, safe, band_alpha, band_pixels, band_offsets, band_delta, pixel_ints, lists,
+         counters, floats, noise_t, noise_pixel, noise_p, queue, buffer_t, buffer_pixel, buffer_p):
+    """One call of :meth:`plant.camera.EventCamera.events_until` after its argument checks, in one dispatch.
+
+    Checks the trajectory and cuts it into segments (:func:`prepare_trajectory`), advances the
+    pixels (:func:`advance_call`, or :func:`advance` while the horizon sweeps more than
+    :data:`BY_SEGMENT_ABOVE_RAD` per segment: the state is converted at each switch,
+    :func:`to_segment_by_segment`, :func:`to_one_pass`; the events are the same either way), merges
+    the noise and sends everything through the read-out bus (:func:`finish`). ``floats`` holds
+    :data:`STEP_FLOATS` (the running values are updated); ``queue`` the events waiting on the bus,
+    one row (output time, pixel code, polarity) each.
+
+    Returns
+    -------
+    code, index : int
+        :data:`TRAJECTORY_OK`, or the trajectory's problem and where (then nothing has changed).
+    events : numpy.ndarray
+        The call's events (:data:`plant.events.EVENT_DTYPE`).
+    queue : float64 array, shape (n, 3)
+        The events still waiting on the bus.
+    buffer_t, buffer_pixel, buffer_p : arrays
+        :func:`advance`'s event buffers (given, grown when too small, and kept by the caller:
+        fresh memory for every call of a few MB would cost its page faults each time).
+    """
+    code, index, seg_t, seg_theta = prepare_trajectory(t, angle_deg, floats[_F_THETA], floats[_F_LAST_ANGLE],
+                                                       floats[_F_MAX_SEGMENT])
+    if code != TRAJECTORY_OK:
+        return code, index, np.empty(0, dtype=EVENT_RECORD), queue, buffer_t, buffer_pixel, buffer_p
+    capacity = int(floats[_F_CAPACITY])
+    # Which kernel: by the horizon's sweep per call (a running mean), with hysteresis.
+    low = seg_theta[0]
+    high = seg_theta[0]
+    for k in range(seg_theta.shape[0]):
+        low = min(low, seg_theta[k])
+        high = max(high, seg_theta[k])
+    motion = (high - low) / (seg_theta.shape[0] - 1)
+    if floats[_F_MOTION] == floats[_F_MOTION]:      # (NaN before the first call: no mean yet)
+        motion = floats[_F_MOTION] + (motion - floats[_F_MOTION]) * _MOTION_WEIGHT
+    floats[_F_MOTION] = motion
+    ramp_width = floats[2]
+    dark = floats[3]
+    bright = floats[4]
+    if floats[_F_BY_SEGMENT] == 0.0 and motion > BY_SEGMENT_ABOVE_RAD:
+        to_segment_by_segment(state, lists, pixel_ints, counters, floats[_F_THETA], ramp_width, dark, bright)
+        floats[_F_BY_SEGMENT] = 1.0
+    elif floats[_F_BY_SEGMENT] != 0.0 and motion < 0.5 * BY_SEGMENT_ABOVE_RAD:
+        to_one_pass(state, safe, lists, pixel_ints, counters, floats[_F_THETA], ramp_width, dark, bright)
+        floats[_F_BY_SEGMENT] = 0.0
+    if floats[_F_BY_SEGMENT] != 0.0:
+        buffer_t, buffer_pixel, buffer_p, n_signal = advance(
+            seg_t, seg_theta, state, band_alpha, band_pixels, band_offsets, band_delta, floats[0], floats[1] != 0.0,
+            ramp_width, dark, bright, lists[0], counters, int(floats[5]), buffer_t, buffer_pixel, buffer_p,
+            np.empty(seg_t.shape[0], dtype=np.int64))
+        out_t = buffer_t
+        out_pixel = buffer_pixel
+        out_p = buffer_p
+    else:
+        _, _, _, out_t, out_pixel, out_p, n_signal = advance_call(
+            seg_t, seg_theta, state, safe, band_alpha, band_pixels, band_offsets, band_delta, pixel_ints, lists,
+            counters, floats, np.empty(capacity, dtype=np.float64), np.empty((capacity, 3), dtype=np.int64),
+            np.empty(capacity, dtype=np.int8), np.empty(0, dtype=np.float64), np.empty(0, dtype=np.int64),
+            np.empty(0, dtype=np.int8))
+    # The next call's buffers: room for twice this call's events (they are grown when too small).
+    floats[_F_CAPACITY] = max(_MIN_CAPACITY, 2 * n_signal)
+    n_queue = queue.shape[0]
+    queue_t = np.empty(n_queue, dtype=np.float64)
+    queue_pixel = np.empty(n_queue, dtype=np.int64)
+    queue_p = np.empty(n_queue, dtype=np.int8)
+    for k in range(n_queue):
+        queue_t[k] = queue[k, 0]
+        queue_pixel[k] = int(queue[k, 1])
+        queue_p[k] = int(queue[k, 2])
+    t_start = t[0]
+    t_end = t[t.shape[0] - 1]
+    events = np.empty(n_queue + n_signal + noise_t.shape[0], dtype=EVENT_RECORD)
+    n_out, new_t, new_pixel, new_p, floats[_F_BUS_LAST] = finish(
+        out_t, out_pixel, out_p, n_signal, noise_t, noise_pixel, noise_p, t_start, queue_t, queue_pixel, queue_p,
+        floats[_F_BUS_LAST], floats[_F_BUS_INTERVAL], t_end, events)
+    new_queue = np.empty((new_t.shape[0], 3), dtype=np.float64)
+    for k in range(new_t.shape[0]):
+        new_queue[k, 0] = new_t[k]
+        new_queue[k, 1] = new_pixel[k]
+        new_queue[k, 2] = new_p[k]
+    floats[_F_THETA] = seg_theta[seg_theta.shape[0] - 1]
+    floats[_F_LAST_ANGLE] = angle_deg[angle_deg.shape[0] - 1]
+    return TRAJECTORY_OK, 0, events[:n_out], new_queue, buffer_t, buffer_pixel, buffer_p
+
+
+@njit(cache=True, error_model="numpy")
+def noise_events(pixel_index, uniform, shot_polarity, n_leak, width, block_start_us, block_us):
+    """The noise events of one block from its random draws, sorted by time (stable).
+
+    ``pixel_index``: image index ``y·width + x`` of each event; ``uniform``: its uniform draw in
+    [0, 1) (arrival ``block_start_us + uniform·block_us``); the first ``n_leak`` events are leak
+    events (ON), the others shot noise with polarity ``shot_polarity``. Returns (arrival µs,
+    pixel code, polarity).
+    """
+    n = pixel_index.shape[0]
+    arrival = np.empty(n, dtype=np.float64)
+    for k in range(n):
+        arrival[k] = block_start_us + uniform[k] * block_us
+    order = np.argsort(arrival, kind="mergesort")
+    sorted_t = np.empty(n, dtype=np.float64)
+    code = np.empty(n, dtype=np.int64)
+    polarity = np.empty(n, dtype=np.int8)
+    for a in range(n):
+        k = order[a]
+        sorted_t[a] = arrival[k]
+        index = np.int64(pixel_index[k])
+        code[a] = index % width + ((index // width) << 16)
+        polarity[a] = 1 if k < n_leak else np.int8(shot_polarity[k - n_leak])
+    return sorted_t, code, polarity

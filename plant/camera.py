@@ -36,11 +36,17 @@ the log intensity linearly between frames; here no interpolation is needed). Sev
 a pixel within one interval each get their own time. The event's integer timestamp is the
 microsecond tick in which it happens (``floor`` of the exact time, after the read-out bus).
 
-Cost grows with the number of events, not with pixels × steps: per trajectory segment only the
-pixels the horizon sweeps (found by binary search among pixels sorted by angle, in bands of radius)
-and the pixels with a deferred event due are visited. The loops are compiled with Numba where it is
-installed (:mod:`plant._camera_kernel`; the first run compiles them for about 20 s and caches
-them); without Numba they run as plain Python, about a hundred times slower.
+Cost grows with the number of events, not with pixels × steps: only the pixels the horizon sweeps
+(found by binary search among pixels sorted by angle, in bands of radius) and the pixels with a
+deferred event due are visited, and each in one pass over a call's segments; a pixel whose
+intensity provably stays between its two thresholds while the horizon moves as it does in the
+call (its *safe interval*) is not visited at all. So a call costs little when the horizon barely
+moves relative to the camera, as in the closed loop (1 ms calls of 21 samples, the drone following
+the disk). The loops are compiled with Numba where it is installed (:mod:`plant._camera_kernel`;
+the first run compiles them for about 30 s and caches them); without Numba they run as plain
+Python, about a hundred times slower. Where the horizon moves far between samples (1 ms samples
+at 300 °/s and more) the plain segment-by-segment pass is the cheaper one and is used instead;
+both give the same events, in the same order.
 
 Determinism: the thresholds come from the seed; the noise is drawn per fixed time block of
 :data:`NOISE_BLOCK_US` from its own ``SeedSequence((seed, stream, block))``; the deterministic part
@@ -213,6 +219,13 @@ class EventCamera:
     1000.0
     """
 
+    #: Which kernels advance the pixels: :func:`plant._camera_kernel.step`, which runs the one-pass
+    #: kernel (:func:`plant._camera_kernel.advance_call`) or, where the horizon moves fast between
+    #: samples, the segment-by-segment one; or, when False, the segment-by-segment kernel
+    #: (:func:`plant._camera_kernel.advance`) alone, the reference (set on an instance before its
+    #: first call). Both give the same events.
+    _one_pass = True
+
     def __init__(self, params=None, seed=0, scene=None):
         self.params = CameraParameters() if params is None else params
         if not isinstance(self.params, CameraParameters):
@@ -257,10 +270,27 @@ class EventCamera:
         self._counters = np.zeros(2, dtype=np.int64)   # pending pixels, segments so far
         log_contrast = math.log(self.scene.bright_reflectance / self.scene.dark_reflectance)
         self._events_bound = kernel.events_bound_per_pixel_segment(log_contrast, float(min(on.min(), off.min())))
-        self._buffer_t = np.empty(4096, dtype=np.float64)
+        self._buffer_t = np.empty(4096, dtype=np.float64)     # event buffers of the segment-by-segment kernel
         self._buffer_pixel = np.empty(4096, dtype=np.int64)
         self._buffer_p = np.empty(4096, dtype=np.int8)
-
+        # State of kernel.step: safe intervals, per-pixel integers (band, pending-list key), the
+        # pending list and scratch lists, settings and running values, the events waiting on the bus.
+        self._safe = np.empty((n_pixels, 2), dtype=np.float64)
+        self._pixel_ints = np.zeros((n_pixels, len(kernel.PIXEL_INT_COLUMNS)), dtype=np.int64)
+        self._pixel_ints[:, 0] = np.repeat(np.arange(len(self._band_offsets) - 1), np.diff(self._band_offsets))
+        self._pixel_ints[:, 1] = -1
+        self._lists = np.zeros((3, n_pixels), dtype=np.int64)
+        rate = p.readout_rate_eps
+        step_floats = {"refractory_us": float(p.refractory_period_us),
+                       "drop": 1.0 if p.refractory_rule == "drop" else 0.0,
+                       "ramp_width_px": float(EDGE_RAMP_WIDTH_PX), "dark": float(self.scene.dark_reflectance),
+                       "bright": float(self.scene.bright_reflectance), "events_bound": float(self._events_bound),
+                       "max_segment_rad": math.radians(MAX_SEGMENT_DEG),
+                       "bus_interval_us": 0.0 if math.isinf(rate) else 1e6 / rate,
+                       "buffer_capacity": 1024.0, "theta_rad": 0.0, "last_angle_deg": 0.0, "bus_last_us": -math.inf,
+                       "motion_rad": math.nan, "by_segment": 0.0}
+        self._floats = np.array([step_floats[name] for name in kernel.STEP_FLOATS])
+        self._queue = np.empty((0, 3), dtype=np.float64)
         rate = p.readout_rate_eps
         self._bus_interval_us = 0.0 if math.isinf(rate) else 1e6 / rate
         self._bus_last_us = -np.inf
@@ -271,11 +301,27 @@ class EventCamera:
         self._noise_windows = {}
 
         self._time_us = None
-        self._theta_rad = None   # unwrapped seen horizon angle at time_us, rad
-        self._last_angle_deg = None   # the caller's last angle sample, degrees
 
     # ------------------------------------------------------------------------------------------
     # Public state
+
+    @property
+    def _theta_rad(self):
+        """Unwrapped seen horizon angle at :attr:`time_us`, rad (None before the first call; kept in ``_floats``)."""
+        return None if self._time_us is None else float(self._floats[kernel.F_THETA])
+
+    @_theta_rad.setter
+    def _theta_rad(self, value):
+        self._floats[kernel.F_THETA] = value
+
+    @property
+    def _last_angle_deg(self):
+        """The caller's last angle sample, degrees (None before the first call; kept in ``_floats``)."""
+        return None if self._time_us is None else float(self._floats[kernel.F_LAST_ANGLE])
+
+    @_last_angle_deg.setter
+    def _last_angle_deg(self, value):
+        self._floats[kernel.F_LAST_ANGLE] = value
 
     @property
     def time_us(self):
@@ -331,12 +377,26 @@ class EventCamera:
         t, angle = self._as_trajectory(t_us, angle_deg)
         if self._time_us is None:
             self._start(t[0], angle[0])
+        if not self._one_pass:
+            return self._events_by_segment(t, angle)
+        t_end = float(t[-1])
+        noise_t, noise_pixel, noise_p = self._noise_window(float(t[0]), t_end)
+        code, index, events, self._queue, self._buffer_t, self._buffer_pixel, self._buffer_p = kernel.step(
+            t, angle, self._state, self._safe, self._band_alpha, self._band_codes, self._band_offsets,
+            self._band_delta, self._pixel_ints, self._lists, self._counters, self._floats, noise_t, noise_pixel,
+            noise_p, self._queue, self._buffer_t, self._buffer_pixel, self._buffer_p)
+        if code:
+            raise ParameterError(self._trajectory_problem(code, index, t, angle))
+        self._time_us = t_end
+        return events
+
+    def _events_by_segment(self, t, angle):
+        """:meth:`events_until` on the segment-by-segment kernel (the one-pass kernel's reference)."""
         code, index, seg_t, seg_theta = kernel.prepare_trajectory(
             t, angle, self._theta_rad, self._last_angle_deg, math.radians(MAX_SEGMENT_DEG))
         if code != kernel.TRAJECTORY_OK:
             raise ParameterError(self._trajectory_problem(code, index, t, angle))
         t_start, t_end = float(t[0]), float(t[-1])
-
         n_signal = self._advance(seg_t, seg_theta)
         noise_t, noise_pixel, noise_p = self._noise_window(t_start, t_end)
         events = np.empty(n_signal + len(noise_t) + len(self._queue_t), dtype=EVENT_DTYPE)
@@ -385,9 +445,14 @@ class EventCamera:
         index = self._band_pixels
         self._ref[:] = self.scene.intensity(angle0_deg, index % self.width, index // self.width)
         self._intensity_now[:] = self._ref
+        if self._one_pass:
+            scene = self.scene
+            kernel.start_one_pass(self._state, self._safe, self._ref.copy(), math.radians(float(angle0_deg)),
+                                  float(EDGE_RAMP_WIDTH_PX), float(scene.dark_reflectance),
+                                  float(scene.bright_reflectance))
+        self._floats[kernel.F_THETA] = math.radians(float(angle0_deg))
+        self._floats[kernel.F_LAST_ANGLE] = float(angle0_deg)
         self._time_us = float(t0_us)
-        self._theta_rad = math.radians(float(angle0_deg))
-        self._last_angle_deg = float(angle0_deg)
 
     def _build_bands(self, rho, phi):
         """Group pixels in bands of radius, each sorted by axial angle, for the swept-pixel search.
@@ -417,7 +482,7 @@ class EventCamera:
         self._band_delta = np.asarray(deltas, dtype=np.float64)
 
     def _advance(self, seg_t, seg_theta):
-        """Advance the pixels over the segments; the signal events are left in the buffers."""
+        """Advance the pixels over the segments (segment by segment); the signal events are left in the buffers."""
         scene = self.scene
         segment_first_event = np.empty(len(seg_t), dtype=np.int64)
         self._buffer_t, self._buffer_pixel, self._buffer_p, n = kernel.advance(
@@ -440,12 +505,15 @@ class EventCamera:
         n_leak = int(rng.poisson(p.leak_rate_hz * n_pixels * duration_s)) if p.leak_rate_hz > 0 else 0
         n_shot = int(rng.poisson(p.shot_noise_rate_hz * n_pixels * duration_s)) if p.shot_noise_rate_hz > 0 else 0
         n = n_leak + n_shot
-        pixel = rng.integers(0, n_pixels, n).astype(np.int64)
-        pixel = kernel.pixel_code(pixel % self.width, pixel // self.width)
-        arrival = block * NOISE_BLOCK_US + rng.random(n) * NOISE_BLOCK_US
-        polarity = np.concatenate((np.ones(n_leak, dtype=np.int8), rng.integers(0, 2, n_shot).astype(np.int8)))
-        order = np.argsort(arrival, kind="stable")
-        block_events = (arrival[order], pixel[order], polarity[order])
+        if n == 0:
+            block_events = _NO_NOISE
+        else:
+            pixel = rng.integers(0, n_pixels, n)
+            uniform = rng.random(n)
+            # (The polarity draw is the block's last: skipping it when empty changes no other draw.)
+            shot_polarity = rng.integers(0, 2, n_shot) if n_shot else _NO_NOISE[1]
+            block_events = kernel.noise_events(pixel, uniform, shot_polarity, n_leak, self.width,
+                                               float(block * NOISE_BLOCK_US), float(NOISE_BLOCK_US))
         if len(self._noise_cache) > 4:
             self._noise_cache.clear()
         self._noise_cache[block] = block_events
