@@ -8,6 +8,12 @@ project notes' comparison), the floor of an empty network (Brian2's per-step cos
 code objects), and the one-time cost of building and compiling the network (excluded from the
 RTFs). Processor time is reported because the machine is shared: wall-clock time is in the notes.
 The accuracy row says whether the estimate tracks the disk at that event rate.
+
+The ``hough kernel`` rows time the same network on the compiled kernel of
+:mod:`models.fast_vision` (spike for spike Brian2's) as the closed loop drives it: the camera's
+events fed 1 ms at a time, then 20 steps, then the 1 kHz moving average; the kernel's µs per step
+(``executor.advance``, the call included), the per-step floor with no events, and the Python side
+of a millisecond (``feed`` and ``smoothed_angle_deg``) per simulated second.
 """
 
 import time
@@ -83,6 +89,47 @@ def _lag_corrected_rmse(t_us, estimate_deg, angle_t_us, angle_deg, max_lag_us=20
     return best
 
 
+def _kernel_rows(events, duration_s, repeats=3):
+    """Rows of the compiled kernel (models.fast_vision) on ``events`` fed 1 ms at a time, best of ``repeats``."""
+    from models.fast_vision import FastHoughNetwork
+
+    fast = FastHoughNetwork(WIDTH, HEIGHT)
+    fast.warm_up()  # compile, or load from Numba's cache
+    n_ms = int(round(duration_s * 1000))
+    bounds = np.searchsorted(events["t"], np.arange(n_ms + 1) * 1000, side="right")
+    chunks = [events[bounds[k]:bounds[k + 1]] for k in range(n_ms)]
+    empty = events[:0]
+
+    def one_run(feeds):
+        fast.reset()
+        kernel = python = 0.0
+        for chunk in feeds:
+            start = time.process_time()
+            fast.feed(chunk)
+            fed = time.process_time()
+            fast.advance(20)
+            advanced = time.process_time()
+            fast.smoothed_angle_deg()
+            python += fed - start + time.process_time() - advanced
+            kernel += advanced - fed
+        return kernel, python
+
+    kernel, python = (min(values) for values in zip(*(one_run(chunks) for _ in range(repeats))))
+    floor, _ = (min(values) for values in zip(*(one_run([empty] * n_ms) for _ in range(repeats))))
+    steps = 20 * n_ms
+    note = (f"{len(events) / duration_s / 1e3:.0f} k events/s fed 1 ms at a time, {duration_s:g} s, processor time, "
+            f"best of {repeats}")
+    return [
+        {"name": f"hough kernel, {SPEED_DEG_S:g} °/s camera events", "value": kernel / steps * 1e6, "unit": "µs/step",
+         "goal": "informative", "note": f"{note}; {kernel / duration_s:.3f} s per simulated s"},
+        {"name": "hough kernel, no events (per-step floor)", "value": floor / steps * 1e6, "unit": "µs/step",
+         "goal": "informative", "note": "the fused threshold test and decay of the 3,870 compartments, the call"},
+        {"name": "hough kernel: feed and read-out", "value": python / duration_s, "unit": "s/s", "goal": "informative",
+         "note": f"FastHoughNetwork.feed + smoothed_angle_deg each ms (grows with the events; the closed loop's "
+                 f"goal, 0.01 at 150 k events/s, is in benchmarks.closed_loop); {note}"},
+    ]
+
+
 def run(quick=False):
     """Measure the network; returns the benchmark rows."""
     import brian2 as b2
@@ -108,6 +155,7 @@ def run(quick=False):
     rows.append({"name": f"hough_snn RTF, {SPEED_DEG_S:g} °/s {source} events", "value": cpu / simulated,
                  "unit": "s/s", "goal": "<= 1",
                  "note": f"{rate / 1e6:.2f} M events/s, {simulated:g} s simulated, wall RTF {wall / simulated:.2f}"})
+    rows.extend(_kernel_rows(events, duration_s))
     rmse, lag = _lag_corrected_rmse(t1, smooth, angle_t_us, angle_deg)
     rows.append({"name": f"hough_snn 1 kHz error at {SPEED_DEG_S:g} °/s ({source})", "value": rmse, "unit": "° RMSE",
                  "goal": "informative",

@@ -23,19 +23,34 @@ by step, in the order of :data:`models.loihi_lif.LOIHI_SCHEDULE`:
 Every operation is the same IEEE double operation in the same order as Brian2's Cython code
 (the reference: :func:`models.brian_setup.configure_brian`'s default target; Brian2's NumPy
 target applies each ``on_pre`` statement to all synapses before the next, the same additions in
-another order), so the spikes are identical (``tests/test_fast_vision.py`` checks every spike of every layer, in open
-and in closed loop). Two shortcuts change no spike: an addition of ``w · 0`` is skipped (it
-could only turn -0.0 into +0.0), and a ``|v|`` below 2^-56 of the smallest weight into its group
-is set to 0 at the decay instead of decaying through the slow subnormal numbers (the next weight
-added absorbs such a ``v`` exactly, ``v + w == w``, and it is far below every threshold), so ``v``
-equals Brian2's wherever Brian2's is above that bound. A network with anything the kernel does not
-know (another equation, a plastic or delayed synapse, another ``on_pre``) is refused with
-:class:`FastEngineError`; it then runs on Brian2 as before.
+another order), so the spikes are identical (``tests/test_fast_vision.py`` checks every spike of
+every layer, in open and in closed loop). The shortcuts change no spike:
 
-The cost per step is one vectorised pass over the compartments (decay; threshold test of blocks
-of 16, a block whose largest ``v`` is below the threshold is passed over) plus one addition per
-delivered synaptic event; the input cells are read from lists the feed keeps per step. The cost
-grows with the number of events, not with the number of synapses or pixels.
+- an addition of ``w · 0`` is skipped (it could only turn -0.0 into +0.0);
+- a ``|v|`` below 2^-56 of the smallest weight into its group is set to 0 instead of decaying
+  through the slow subnormal numbers (the next weight added absorbs such a ``v`` exactly,
+  ``v + w == w``, and it is far below every threshold), at the decay of every
+  :func:`_flush_period`-th step (up to 16; in between such a ``v`` is Brian2's and stays far above
+  the subnormal numbers), so ``v`` equals Brian2's wherever Brian2's is above that bound;
+- where a group's refractory period is one step, its threshold >= 0 and its decay factor in
+  [0, 1] (:data:`MODE_FUSED`, the Hough and angle layers), the threshold test of a step and the
+  decay of the next are one vectorised pass (the proof is at :data:`MODE_FUSED`), except in the
+  last step of a call, so that ``v`` between calls is that of the step computed; other groups
+  (:data:`MODE_SCAN`) are tested and decayed step by step as Brian2 does;
+- the 200-sample moving average of the memory's angle is computed from the NumPy sums (the
+  same pairwise additions, :func:`_pairwise_sum`) of a table of the doubled angles' sines and
+  cosines over the window, kept by the kernel, bit for bit the value of
+  :func:`models.hough_geometry.doubled_angle_mean` on the window.
+
+A network with anything the kernel does not know (another equation, a plastic or delayed
+synapse, another ``on_pre``) is refused with :class:`FastEngineError`; it then runs on Brian2 as
+before.
+
+The cost per step is one vectorised pass over the compartments (the fused threshold test and
+decay; a chunk of 256 with a spike is read again) plus one addition per delivered synaptic event;
+the input cells are read from lists the feed keeps per step. One kernel call computes a
+millisecond (20 steps) and the window's sums; its tables and most of its state are two flat
+arrays (:meth:`NetworkExecutor._pack`), so that the call passes few arguments.
 
 Use
 ---
@@ -68,7 +83,11 @@ except ImportError:  # pragma: no cover - numba is a dependency of the fast engi
             return args[0]
         return lambda function: function
 
-from models.hough_snn import HoughNetworkError, SpikingHoughNetwork
+from models import hough_geometry as geometry
+from models.errors import ModelError
+from models.hough_snn import HoughNetworkError, SpikingHoughNetwork, _check_events
+from plant.angles import wrap_axial
+from plant.events import EVENT_DTYPE
 
 __all__ = [
     "FastEngineError",
@@ -80,6 +99,10 @@ __all__ = [
     "build_fast_parts",
     "run_closed_loop_fast",
     "closed_loop_trial",
+    "MODE_SCAN",
+    "MODE_FUSED",
+    "numpy_sum",
+    "doubled_angle_mean_of_sums",
 ]
 
 # The statements the kernel executes, exactly as models.loihi_lif writes them.
@@ -99,7 +122,7 @@ _INPUT_THRESHOLD = "event_count > 0"
 KIND_INPUT, KIND_LIF = 0, 1
 
 
-class FastEngineError(ValueError):
+class FastEngineError(ModelError, ValueError):
     """The network holds something the compiled kernel cannot execute exactly; the message names
     the object, what it holds and what the kernel accepts."""
 
@@ -389,77 +412,267 @@ def compile_network(network):
         input_group=int(input_group), dt_s=dt_s)
 
 
-#: Block of compartments tested together before looking at each (lets the compiler vectorise the
-#: test of a block; most blocks hold no spike).
+#: Block of input cells tested together before looking at each (lets the compiler vectorise the
+#: test of a block; most blocks hold no event).
 _BLOCK = 16
+#: Compartments of one vectorised threshold pass; a chunk with spikes is read again for them
+#: [chosen: a long chunk keeps the vectorised loop's overhead small (3600 Hough compartments: 15
+#: chunks), a short one keeps the second reading short: groups of up to _SMALL_GROUP compartments
+#: (the 270 angle compartments, whose memory fires every step) take _SMALL_CHUNK].
+_CHUNK = 256
+_SMALL_GROUP, _SMALL_CHUNK = 1024, 64
+
+#: How a group's threshold test and decay are executed (:class:`NetworkExecutor` picks per group).
+#: ``MODE_SCAN``: step by step as Brian2 (decay, synapses, threshold test of every compartment);
+#: always exact. ``MODE_FUSED``: the threshold test of step n and the decay of step n + 1 in one
+#: pass: each compartment above the threshold is a spike of step n and keeps its v (the reset
+#: sets it to 0, whose decay is 0), every other one is decayed now; a second pass, only when there
+#: were spikes, takes the compartments still above the threshold, in ascending order. Nothing
+#: reads or changes v between the two (the reset changes only the spiking compartments), so v is
+#: Brian2's; the last step of each kernel call is not fused (v between calls is that of the step
+#: computed). Exact when the refractory period is 1 step (no compartment is refractory at the
+#: decay or the threshold), the threshold is >= 0 and the decay factor is in [0, 1]: a
+#: compartment with ``v <= v_th`` then has ``fl(f·v) <= v_th`` (``0 <= fl(f·v) <= v`` for
+#: ``v >= 0``; ``fl(f·v) <= 0 <= v_th`` for ``v < 0``; a flushed v is 0), so after the pass exactly
+#: the spiking compartments are above the threshold.
+MODE_SCAN, MODE_FUSED = 0, 1
+
+# Columns of NetworkExecutor's int64 group table, float64 group table and int64 pathway table.
+_G_START, _G_STOP, _G_KIND, _G_REFRACTORY, _G_MODE, _G_FLUSH_PERIOD = range(6)
+_GF_FACTOR, _GF_V_TH, _GF_FLUSH = range(3)
+_P_SOURCE, _P_TARGET, _P_BASE, _P_COUNT, _P_UNIFORM = range(5)
+# Entries of the header of NetworkExecutor's int64 array (scalars, then where each table starts).
+(_S_RECORDED, _S_WINDOW_HEAD, _S_WINDOW_TOTAL, _S_INPUT_GROUP, _S_RING_STEPS, _S_ALWAYS_SCAN, _S_WINDOW_VIEW,
+ _S_WINDOW_SAMPLES, _S_WINDOW_SAMPLES_NOW, _S_N_GROUPS, _S_N_PATHWAYS, _S_N_VIEWS, _S_GROUPS_AT, _S_PATHWAYS_AT,
+ _S_VIEWS_AT, _S_LIST_COUNT_AT, _S_LISTS_AT, _S_RING_AT, _S_RING_LENGTH, _S_GROUPS_F_AT, _S_WEIGHTS_AT,
+ _S_TABLE_AT, _S_TABLE_LENGTH, _S_WORK_AT, _S_WORK_LENGTH, _S_VIEW_SIZES, _S_HEADER) = range(27)
+#: Most steps between two flushes of a group's small ``v`` (see :func:`_flush_period`).
+_MAX_FLUSH_PERIOD = 16
+
+
+#: NumPy's block of its pairwise summation (``PW_BLOCKSIZE``).
+_PAIRWISE_BLOCK = 128
+#: Depth of the explicit stack of :func:`_pairwise_sum` (halving 2^63 elements down to one block).
+_PAIRWISE_DEPTH = 64
 
 
 @njit(cache=True, nogil=True)
-def _advance_kernel(step0, n_steps, v, last_step, event_count, refractory_steps, neuron_group,
-                    group_start, group_stop, group_kind, group_factor, group_v_th, group_refractory, group_flush,
-                    pathway_source, pathway_target, pathway_indptr_base, pathway_count_term, pathway_uniform,
-                    pathway_weight, indptr, post, weight,
-                    input_group, counts, ring_steps, slot_events, slot_cells, always_scan,
-                    spikes, spike_count, record, rec_index, rec_step):
-    """Compute steps ``step0 .. step0 + n_steps - 1``; returns the number of recorded spikes.
+def _pairwise_block(a, lo, n):
+    """NumPy's pairwise sum of ``a[lo : lo + n]`` for ``n <= 128``: one pass, 8 accumulators."""
+    if n < 8:
+        res = -0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    stop = n - (n % 8)
+    while i < stop:
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
 
-    ``spikes[group_start[g] : group_start[g] + spike_count[g]]`` holds group g's spikes of the
-    previous step (ascending) on entry, and those of the last step computed on return.
+
+@njit(cache=True, nogil=True)
+def _pairwise_sum(a, lo, n, frames, partial):
+    """NumPy's pairwise summation of ``a[lo : lo + n]`` (``DOUBLE_pairwise_sum``), bit for bit.
+
+    The same additions in the same order: blocks of up to 128 (:func:`_pairwise_block`), a longer
+    range split into halves at a multiple of 8, ``sum(left) + sum(right)``. The recursion runs on
+    an explicit stack (``frames``: int64 (3, 64), ``partial``: float64 (64,)), because a cached
+    recursive Numba function can crash when it is loaded from the cache.
     """
-    n_groups = len(group_start)
-    n_recorded = 0
+    if n <= _PAIRWISE_BLOCK:
+        return _pairwise_block(a, lo, n)
+    # frames[:, d] = (start, length, state) of the range at depth d; state 0: not split yet,
+    # 1: its left half is being summed, 2: its right half (partial[d] holds the left's sum)
+    top = 0
+    frames[0, 0] = lo
+    frames[1, 0] = n
+    frames[2, 0] = 0
+    while True:
+        f_lo = frames[0, top]
+        f_n = frames[1, top]
+        if f_n > _PAIRWISE_BLOCK:
+            half = f_n // 2
+            half -= half % 8
+            frames[2, top] = 1
+            top += 1
+            frames[0, top] = f_lo
+            frames[1, top] = half
+            frames[2, top] = 0
+            continue
+        value = _pairwise_block(a, f_lo, f_n)
+        top -= 1
+        while top >= 0 and frames[2, top] == 2:  # both halves done: add them, go up
+            value = partial[top] + value
+            top -= 1
+        if top < 0:
+            return value
+        # the left half of frames[:, top] is done: keep it, sum the right half
+        partial[top] = value
+        frames[2, top] = 2
+        p_lo = frames[0, top]
+        p_n = frames[1, top]
+        half = p_n // 2
+        half -= half % 8
+        top += 1
+        frames[0, top] = p_lo + half
+        frames[1, top] = p_n - half
+        frames[2, top] = 0
+
+
+def numpy_sum(values):
+    """``numpy.sum`` of a 1-d float64 array as the kernel computes it (:func:`_pairwise_sum`): for tests."""
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    frames = np.zeros((3, _PAIRWISE_DEPTH), dtype=np.int64)
+    return 0.0 + _pairwise_sum(values, 0, len(values), frames, np.zeros(_PAIRWISE_DEPTH))
+
+
+@njit(cache=True, nogil=True)
+def _sort_ascending(a, lo, n):
+    """Insertion sort of ``a[lo : lo + n]`` (a few entries)."""
+    for k in range(lo + 1, lo + n):
+        x = a[k]
+        position = k
+        while position > lo and a[position - 1] > x:
+            a[position] = a[position - 1]
+            position -= 1
+        a[position] = x
+
+
+@njit(cache=True, nogil=True)
+def _advance_kernel(step0, n_steps, ints, floats, indptr, post, weight, v, last_step, event_count, counts,
+                    slot_events, slot_cells, rec):
+    """Compute steps ``step0 .. step0 + n_steps - 1``; returns the steps computed, fewer when ``rec``
+    has no room for another step's spikes (see :class:`NetworkExecutor` for the arrays).
+
+    ``ints`` (int64) holds the scalars (``_S_*``), the group, pathway and view tables, each
+    group's spikes of the last step (``lists``, ``list_count``) and the window's ring; ``floats``
+    the groups' decay factors, thresholds and flush bounds, the pathways' uniform weights, the
+    window's table and its sums. ``lists[group_start[g] : group_start[g] + list_count[g]]`` holds
+    group g's spikes of the previous step (ascending) on entry, and those of the last step
+    computed on return. Spikes of the recorded views are appended to ``rec``.
+    """
+    scalars = ints
+    n_groups = ints[_S_N_GROUPS]
+    n_pathways = ints[_S_N_PATHWAYS]
+    n_total = v.shape[0]
+    at = ints[_S_GROUPS_AT]
+    groups = ints[at:at + 6 * n_groups].reshape((n_groups, 6))
+    at = ints[_S_PATHWAYS_AT]
+    pathways = ints[at:at + 5 * n_pathways].reshape((n_pathways, 5))
+    at = ints[_S_VIEWS_AT]
+    views = ints[at:at + 3 * ints[_S_N_VIEWS]].reshape((ints[_S_N_VIEWS], 3))
+    at = ints[_S_LIST_COUNT_AT]
+    list_count = ints[at:at + n_groups]
+    at = ints[_S_LISTS_AT]
+    lists = ints[at:at + n_total]
+    at = ints[_S_RING_AT]
+    window_ring = ints[at:at + 5 * ints[_S_RING_LENGTH]].reshape((5, ints[_S_RING_LENGTH]))
+    at = ints[_S_GROUPS_F_AT]
+    groups_f = floats[at:at + 3 * n_groups].reshape((n_groups, 3))
+    at = ints[_S_WEIGHTS_AT]
+    pathway_weight = floats[at:at + n_pathways]
+    at = ints[_S_TABLE_AT]
+    window_table = floats[at:at + 2 * ints[_S_TABLE_LENGTH]].reshape((2, ints[_S_TABLE_LENGTH]))
+    at = ints[_S_WORK_AT]
+    window_work = floats[at:at + ints[_S_WORK_LENGTH]]
+    input_group = scalars[_S_INPUT_GROUP]
+    ring_steps = scalars[_S_RING_STEPS]
+    always_scan = scalars[_S_ALWAYS_SCAN] != 0
+    window_view = scalars[_S_WINDOW_VIEW]
+    window_samples = scalars[_S_WINDOW_SAMPLES]
+    n_recorded = scalars[_S_RECORDED]
+    head = scalars[_S_WINDOW_HEAD]
+    total = scalars[_S_WINDOW_TOTAL]
+    spikes = lists[:n_total]
+    decayed_ahead = 0  # bit g: group g's decay of this step was done by the last step's fused pass
+    room = rec.shape[1]
+    steps_done = n_steps
     for s in range(n_steps):
+        if n_recorded + ints[_S_VIEW_SIZES] > room:  # a step records at most every viewed neuron
+            steps_done = s
+            break
         n = step0 + s
-        # 1. groups: decay of the non-refractory compartments; |v| below the group's flush bound
-        #    becomes 0 (such a v can change no spike, CompiledNetwork.group_flush)
+        # v between two calls is that of the last step computed: no fused pass in the last step
+        # (nor in one after which the recording may be full)
+        fuse_allowed = s < n_steps - 1 and n_recorded + 2 * ints[_S_VIEW_SIZES] <= room
+        # 1. groups: decay of the non-refractory compartments; every flush period, |v| below the
+        #    group's flush bound becomes 0 (such a v can change no spike, CompiledNetwork.group_flush;
+        #    between two flushes v is Brian2's, and stays far above the subnormal numbers)
         for g in range(n_groups):
-            if group_kind[g] != 1 or group_factor[g] == 1.0:
+            if groups[g, _G_KIND] != KIND_LIF:
                 continue
-            f = group_factor[g]
-            flush = group_flush[g]
+            f = groups_f[g, _GF_FACTOR]
+            if f == 1.0 or (decayed_ahead >> g) & 1:
+                continue
+            flush = groups_f[g, _GF_FLUSH]
+            do_flush = flush > 0.0 and n % groups[g, _G_FLUSH_PERIOD] == 0
             # views with indices from 0: the compiler then vectorises these loops
-            vg = v[group_start[g]:group_stop[g]]
-            if group_refractory[g] == 1:  # never refractory at this point of a step
-                for i in range(vg.shape[0]):
-                    x = f * vg[i]
-                    vg[i] = x if abs(x) >= flush else 0.0
+            vg = v[groups[g, _G_START]:groups[g, _G_STOP]]
+            r = groups[g, _G_REFRACTORY]
+            if r == 1:  # never refractory at this point of a step
+                if do_flush:
+                    for i in range(vg.shape[0]):
+                        x = f * vg[i]
+                        vg[i] = x if abs(x) >= flush else 0.0
+                else:
+                    for i in range(vg.shape[0]):
+                        vg[i] = f * vg[i]
             else:
-                r = group_refractory[g]
-                lg = last_step[group_start[g]:group_stop[g]]
+                lg = last_step[groups[g, _G_START]:groups[g, _G_STOP]]
                 for i in range(vg.shape[0]):
                     if n - lg[i] >= r:
                         x = f * vg[i]
-                        vg[i] = x if abs(x) >= flush else 0.0
+                        vg[i] = x if (not do_flush or abs(x) >= flush) else 0.0
+        decayed_ahead = 0
         # 2. synapses: the previous step's spikes, pathway by pathway in Brian2's order
-        for p in range(len(pathway_source)):
-            g = pathway_source[p]
-            first = group_start[g]
-            base = pathway_indptr_base[p] - first
-            with_count = pathway_count_term[p]
+        for p in range(n_pathways):
+            g = pathways[p, _P_SOURCE]
+            target = pathways[p, _P_TARGET]
+            first = groups[g, _G_START]
+            base = pathways[p, _P_BASE] - first
+            with_count = pathways[p, _P_COUNT] != 0
             # a target of refractory period 1 step is never refractory here (it fired at most
             # in the previous step): no test. v += w * 0 is skipped (it changes no v but -0.0).
-            check = group_refractory[pathway_target[p]] != 1
-            uniform = pathway_uniform[p]  # one weight for all: no weight to load per synapse
+            r_target = groups[target, _G_REFRACTORY]
+            check = r_target != 1
+            uniform = pathways[p, _P_UNIFORM] != 0  # one weight for all: no weight to load per synapse
             w_all = pathway_weight[p]
-            for k in range(first, first + spike_count[g]):
+            for k in range(first, first + list_count[g]):
                 pre = spikes[k]
                 count_minus_one = event_count[pre] - 1
                 add_count = with_count and count_minus_one != 0
+                lo = indptr[base + pre]
+                hi = indptr[base + pre + 1]
                 if uniform and not check:
                     w = w_all
                     w_count = w * count_minus_one
                     if add_count:
-                        for syn in range(indptr[base + pre], indptr[base + pre + 1]):
+                        for syn in range(lo, hi):
                             j = post[syn]
                             v[j] += w
                             v[j] += w_count
                     else:
-                        for syn in range(indptr[base + pre], indptr[base + pre + 1]):
+                        for syn in range(lo, hi):
                             v[post[syn]] += w
                     continue
-                for syn in range(indptr[base + pre], indptr[base + pre + 1]):
+                for syn in range(lo, hi):
                     j = post[syn]
-                    if check and n - last_step[j] < refractory_steps[j]:
+                    if check and n - last_step[j] < r_target:
                         continue
                     w = weight[syn]
                     v[j] += w
@@ -467,26 +680,23 @@ def _advance_kernel(step0, n_steps, v, last_step, event_count, refractory_steps,
                         v[j] += w * count_minus_one
         # 3. before_thresholds: this step's event counts of the input cells (read and cleared)
         if input_group >= 0:
-            i0 = group_start[input_group]
-            for k in range(i0, i0 + spike_count[input_group]):
+            i0 = groups[input_group, _G_START]
+            for k in range(i0, i0 + list_count[input_group]):
                 event_count[spikes[k]] = 0  # only the last step's spiking cells hold a count
             m = 0
             ring_slot = n % ring_steps
-            n_cells = group_stop[input_group] - i0
+            n_cells = groups[input_group, _G_STOP] - i0
             slot0 = ring_slot * n_cells
             if not always_scan:
-                # the feed listed the slot's cells: take them in ascending order (insertion sort)
+                # the feed listed the slot's cells: take them, then sort them ascending
                 for k in range(slot_events[ring_slot]):
                     c = slot_cells[slot0 + k]
                     event_count[i0 + c] = counts[slot0 + c]
                     counts[slot0 + c] = 0
-                    position = m
-                    while position > 0 and spikes[i0 + position - 1] > i0 + c:
-                        spikes[i0 + position] = spikes[i0 + position - 1]
-                        position -= 1
-                    spikes[i0 + position] = i0 + c
-                    m += 1
+                    spikes[i0 + k] = i0 + c
+                m = slot_events[ring_slot]
                 slot_events[ring_slot] = 0
+                _sort_ascending(spikes, i0, m)
             else:
                 for c0 in range(0, n_cells, _BLOCK):
                     c1 = min(c0 + _BLOCK, n_cells)
@@ -502,121 +712,198 @@ def _advance_kernel(step0, n_steps, v, last_step, event_count, refractory_steps,
                             counts[slot0 + c] = 0
                             spikes[i0 + m] = i0 + c
                             m += 1
-            spike_count[input_group] = m
-        # 4. thresholds (and the monitors), 5. resets; a block of compartments whose largest v is
-        #    not above the threshold is passed over
+            list_count[input_group] = m
+        # 4. thresholds, 5. resets (and the monitors)
         for g in range(n_groups):
-            if group_kind[g] != 1:
+            if groups[g, _G_KIND] != KIND_LIF:
                 continue
-            a = group_start[g]
-            vg = v[a:group_stop[g]]
-            lg = last_step[a:group_stop[g]]
-            size = vg.shape[0]
-            th = group_v_th[g]
-            r = group_refractory[g]
+            a = groups[g, _G_START]
+            th = groups_f[g, _GF_V_TH]
+            r = groups[g, _G_REFRACTORY]
             m = 0
-            i0 = 0
-            while i0 < size:
-                i1 = min(i0 + _BLOCK, size)
-                top = vg[i0]
-                if i1 - i0 == _BLOCK:
-                    for i in range(i0 + 1, i0 + _BLOCK):  # a fixed trip count: unrolled, vectorised
-                        top = max(top, vg[i])
-                else:
-                    for i in range(i0 + 1, i1):
-                        top = max(top, vg[i])
-                if top > th:
-                    for i in range(i0, i1):
-                        if vg[i] > th and n - lg[i] >= r:
-                            spikes[a + m] = a + i
-                            m += 1
-                i0 = i1
-            spike_count[g] = m
-        for g in range(n_groups):
-            if group_kind[g] != 1:
-                continue
-            a = group_start[g]
-            for k in range(a, a + spike_count[g]):
+            stop = groups[g, _G_STOP]
+            chunk = _CHUNK if stop - a > _SMALL_GROUP else _SMALL_CHUNK
+            if groups[g, _G_MODE] == MODE_FUSED and fuse_allowed and g < 63:
+                # the threshold test of this step and the decay of the next in one pass (MODE_FUSED),
+                # a chunk at a time; a chunk with spikes is then read again for them (ascending)
+                f = groups_f[g, _GF_FACTOR]
+                flush = groups_f[g, _GF_FLUSH]
+                with_flush = flush > 0.0 and (n + 1) % groups[g, _G_FLUSH_PERIOD] == 0
+                for c0 in range(a, stop, chunk):
+                    # views with indices from 0: the compiler then vectorises these loops
+                    vc = v[c0:min(c0 + chunk, stop)]
+                    above = 0
+                    if with_flush:
+                        for i in range(vc.shape[0]):
+                            x = vc[i]
+                            fire = x > th
+                            above += fire
+                            y = f * x
+                            y = y if abs(y) >= flush else 0.0
+                            vc[i] = x if fire else y
+                    else:
+                        for i in range(vc.shape[0]):
+                            x = vc[i]
+                            fire = x > th
+                            above += fire
+                            vc[i] = x if fire else f * x
+                    if above:  # refractory period 1: every compartment above the threshold fires
+                        for i in range(vc.shape[0]):
+                            if vc[i] > th:
+                                spikes[a + m] = c0 + i
+                                m += 1
+                decayed_ahead |= 1 << g
+            else:
+                # every compartment, a chunk at a time: one vectorised pass counts those above the
+                # threshold, a second one (only when there are any) takes them in ascending order
+                for c0 in range(a, stop, chunk):
+                    vc = v[c0:min(c0 + chunk, stop)]
+                    above = 0
+                    for i in range(vc.shape[0]):
+                        above += vc[i] > th
+                    if above:
+                        for i in range(vc.shape[0]):
+                            if vc[i] > th and n - last_step[c0 + i] >= r:
+                                spikes[a + m] = c0 + i
+                                m += 1
+            list_count[g] = m
+            for k in range(a, a + m):
                 i = spikes[k]
                 last_step[i] = n
                 v[i] = 0.0
-        for g in range(n_groups):
-            if record[g]:
-                a = group_start[g]
-                for k in range(a, a + spike_count[g]):
-                    rec_index[n_recorded] = spikes[k]
-                    rec_step[n_recorded] = n
+        for q in range(views.shape[0]):
+            g = views[q, 0]
+            start = views[q, 1]
+            stop = views[q, 2]
+            a = groups[g, _G_START]
+            for k in range(a, a + list_count[g]):
+                i = spikes[k]
+                if start <= i < stop:
+                    rec[0, n_recorded] = i - start
+                    rec[1, n_recorded] = n
+                    rec[2, n_recorded] = q
                     n_recorded += 1
-    return n_recorded
+                    if q == window_view:
+                        window_ring[0, head] = i - start
+                        window_ring[1, head] = n
+                        head += 1
+                        if head == window_samples:
+                            head = 0
+                        total += 1
+    scalars[_S_RECORDED] = n_recorded
+    scalars[_S_WINDOW_HEAD] = head
+    scalars[_S_WINDOW_TOTAL] = total
+    if window_view >= 0:
+        _window_sums(step0 + steps_done, window_samples, head, total, window_ring, window_table, window_work,
+                     scalars)
+    return steps_done
+
+
+@njit(cache=True, nogil=True)
+def _window_sums(now, n_samples, head, total, ring, table, work, scalars):
+    """The window's sums (see :attr:`NetworkExecutor.window_sums`) into ``work[0:3]``."""
+    m = min(total, n_samples)
+    position = head - m
+    if position < 0:
+        position += n_samples
+    count = 0
+    values_0 = work[3:3 + n_samples]
+    values_1 = work[3 + n_samples:3 + 2 * n_samples]
+    for q in range(m):
+        if ring[1, position] >= now - n_samples:  # steps ascend: once kept, the rest are kept
+            index = ring[0, position]
+            values_0[count] = table[0, index]
+            values_1[count] = table[1, index]
+            count += 1
+        position += 1
+        if position == n_samples:
+            position = 0
+    frames = ring[2:5]
+    partial = work[3 + 2 * n_samples:]
+    work[0] = 0.0 + _pairwise_sum(values_0, 0, count, frames, partial)  # numpy.sum: 0.0 + the pairwise sum
+    work[1] = 0.0 + _pairwise_sum(values_1, 0, count, frames, partial)
+    work[2] = count
+    scalars[_S_WINDOW_SAMPLES_NOW] = count
 
 
 _FEED_OK, _FEED_OUTSIDE_X, _FEED_OUTSIDE_Y, _FEED_BEYOND_HORIZON = 0, 1, 2, 3
 
 
+#: Entries of the feed kernel's int64 parameters (FastHoughNetwork._feed_params).
+_F_WIDTH, _F_HEIGHT, _F_T0_US, _F_DT_US, _F_RING_STEPS, _F_N_COLUMNS, _F_N_CELLS, _F_SHIFT = range(8)
+
+
 @njit(cache=True, nogil=True)
-def _feed_kernel(x, y, t, width, height, t0_us, dt_us, now, ring_steps, n_columns, n_cells, shift, counts,
-                 slot_events, slot_cells):
+def _feed_kernel(events, params, now, counts, slot_events, slot_cells, steps):
     """Check and queue events as :meth:`models.hough_snn.SpikingHoughNetwork.feed` does.
 
-    Returns (status, index of the offending event, late events). Nothing is queued unless all
-    events pass: step ``ceil((t - t0)/dt)``, a step already computed moves to ``now``, a step at or
-    beyond ``now + ring_steps`` is refused; cell ``(y >> shift)·n_columns + (x >> shift)``
-    (:func:`models.hough_geometry.input_cell_of_event`).
+    ``events`` is a C-contiguous array of :data:`plant.events.EVENT_DTYPE`, ``params`` the int64
+    sensor, ring and time parameters (``_F_*``), ``steps`` an int64 scratch array at least as long
+    as ``events``. Returns (status, index of the offending event, late events, the events' summed
+    wait in µs from each event to the start of its step, ``t0 + step·dt - t``, lateness ignored).
+    Nothing is queued unless all events pass: step ``ceil((t - t0)/dt)``, a step already computed
+    moves to ``now``, a step at or beyond ``now + ring_steps`` is refused; cell
+    ``(y >> shift)·n_columns + (x >> shift)`` (:func:`models.hough_geometry.input_cell_of_event`).
     """
-    n = len(t)
-    late = 0
-    for k in range(n):
-        if x[k] < 0 or x[k] >= width:
-            return _FEED_OUTSIDE_X, k, 0
-    for k in range(n):
-        if y[k] < 0 or y[k] >= height:
-            return _FEED_OUTSIDE_Y, k, 0
+    width, height = params[_F_WIDTH], params[_F_HEIGHT]
+    t0_us, dt_us = params[_F_T0_US], params[_F_DT_US]
+    ring_steps, n_columns, n_cells, shift = params[_F_RING_STEPS], params[_F_N_COLUMNS], params[_F_N_CELLS], \
+        params[_F_SHIFT]
+    n = events.shape[0]
+    bad_x, bad_y = -1, -1
     worst, worst_k = -1, 0
+    # the step of the last division and its times (t_low, t_high]: sorted events need few divisions
+    step, t_low, t_high = 0, np.int64(1), np.int64(0)
     for k in range(n):
-        step = -((t0_us - np.int64(t[k])) // dt_us)
-        if step < now:
-            step = now
+        x = events[k].x
+        y = events[k].y
+        if bad_x < 0 and (x < 0 or x >= width):
+            bad_x = k
+        if bad_y < 0 and (y < 0 or y >= height):
+            bad_y = k
+        t = np.int64(events[k].t)
+        if not (t_low < t <= t_high):
+            step = -((t0_us - t) // dt_us)
+            t_high = t0_us + step * dt_us
+            t_low = t_high - dt_us
+        steps[k] = step
         if step > worst:
             worst, worst_k = step, k
-    if worst >= now + ring_steps:
-        return _FEED_BEYOND_HORIZON, worst_k, 0
+    if bad_x >= 0:
+        return _FEED_OUTSIDE_X, bad_x, 0, 0
+    if bad_y >= 0:
+        return _FEED_OUTSIDE_Y, bad_y, 0, 0
+    if max(worst, now) >= now + ring_steps:
+        return _FEED_BEYOND_HORIZON, worst_k, 0, 0
+    late = 0
+    wait = 0
     for k in range(n):
-        step = -((t0_us - np.int64(t[k])) // dt_us)
+        step = steps[k]
+        wait += t0_us + step * dt_us - np.int64(events[k].t)
         if step < now:
             step = now
             late += 1
         ring_slot = step % ring_steps
-        cell = (np.int64(y[k]) >> shift) * n_columns + (np.int64(x[k]) >> shift)
+        cell = (np.int64(events[k].y) >> shift) * n_columns + (np.int64(events[k].x) >> shift)
         if counts[ring_slot * n_cells + cell] == 0:  # a new cell of this step: list it
             slot_cells[ring_slot * n_cells + slot_events[ring_slot]] = cell
             slot_events[ring_slot] += 1
         counts[ring_slot * n_cells + cell] += 1
-    return _FEED_OK, 0, late
+    return _FEED_OK, 0, late, wait
 
 
-class _GrowingSpikes:
-    """Spike indices and steps of one group, appended in amortised O(1)."""
+def _flush_period(factor, flush):
+    """Steps between two flushes of a group (1 .. :data:`_MAX_FLUSH_PERIOD`).
 
-    def __init__(self):
-        self.index = np.zeros(1024, dtype=np.int64)
-        self.step = np.zeros(1024, dtype=np.int64)
-        self.n = 0
-
-    def extend(self, index, step):
-        n_new = self.n + len(index)
-        if n_new > len(self.index):
-            capacity = max(n_new, 2 * len(self.index))
-            self.index = np.concatenate([self.index[:self.n], np.zeros(capacity - self.n, dtype=np.int64)])
-            self.step = np.concatenate([self.step[:self.n], np.zeros(capacity - self.n, dtype=np.int64)])
-        self.index[self.n:n_new] = index
-        self.step[self.n:n_new] = step
-        self.n = n_new
-
-    def arrays(self):
-        return self.index[:self.n], self.step[:self.n]
-
-    def clear(self):
-        self.n = 0
+    Between two flushes a ``v`` below the bound decays as in Brian2 (it is Brian2's ``v``, and
+    absorbed like 0 by the next weight); the period is short enough that such a ``v`` stays 2^30
+    above the smallest normal double (2^-1022), so no step computes with subnormal numbers.
+    """
+    if not (flush > 0.0 and 0.0 < factor < 1.0):
+        return 1
+    room = math.log2(flush) + 1022.0 - 30.0  # halvings from the bound to 2^-992
+    per_step = -math.log2(factor)
+    return int(max(1, min(_MAX_FLUSH_PERIOD, math.floor(room / per_step))))
 
 
 class NetworkExecutor:
@@ -635,12 +922,17 @@ class NetworkExecutor:
         to record the neurons ``start .. stop - 1`` of a group (a Brian2 subgroup) under ``label``,
         with indices counted from ``start``.
     chunk_steps : int
-        Most steps one kernel call computes (bounds the recording scratch memory).
+        Most steps one kernel call computes (the recording grows between calls, or between steps
+        when a call fills it).
     slot_events, slot_cells : numpy.ndarray, optional
         Kept by whoever fills ``counts``: the number of distinct cells queued in each ring slot
         (int64, ``ring_steps``) and those cells (int64, ``ring_steps × n_cells``, slot-major, any
         order); the kernel reads the listed cells only and empties the slot's list. None: every
         slot is scanned whole at every step.
+    window : tuple, optional
+        ``(label, n_samples, table)``: keep the last ``n_samples`` spikes recorded under ``label``
+        and, after each kernel call, the sums of :attr:`window_sums` over them; ``table`` is a
+        float64 array (2, size of the recorded range) of the two values summed per neuron.
 
     Attributes
     ----------
@@ -648,10 +940,19 @@ class NetworkExecutor:
         The next step to compute.
     v : numpy.ndarray
         Every compartment's v (global index space; input cells 0).
+    group_mode : numpy.ndarray
+        :data:`MODE_FUSED` or :data:`MODE_SCAN` per group: how its threshold test and decay run.
+
+    Notes
+    -----
+    The kernel takes its tables and most of its state in two flat arrays (``_ints``, ``_floats``,
+    laid out by :meth:`_pack`) so that a call passes 14 arguments (Numba's call costs about
+    0.07 µs per argument): ``v``, ``last_step``, ``event_count``, the CSR arrays, the input ring
+    and ``rec`` (recorded spikes: view-relative index, step, view) are separate.
     """
 
     def __init__(self, compiled, counts=None, ring_steps=1, record=(), chunk_steps=20, slot_events=None,
-                 slot_cells=None):
+                 slot_cells=None, window=None):
         self.compiled = c = compiled
         self.always_scan = slot_events is None or slot_cells is None
         self.slot_events = np.zeros(max(1, int(ring_steps)), dtype=np.int64) if self.always_scan else slot_events
@@ -666,6 +967,7 @@ class NetworkExecutor:
         if not isinstance(record, dict):
             record = {name: (name, 0, None) for name in record}
         self.views = {}
+        view_rows = []
         for label, (name, start, stop) in record.items():
             if name not in c.group_names:
                 raise FastEngineError(f"NetworkExecutor.record: unknown group {name!r} (known: {c.group_names})")
@@ -676,15 +978,125 @@ class NetworkExecutor:
                 raise FastEngineError(f"NetworkExecutor.record: {label} range {start}..{stop} is outside group {name} "
                                       f"(0..{size})")
             self.views[label] = (int(c.group_start[g]) + int(start), int(c.group_start[g]) + stop)
-        recorded_groups = {name for name, _, _ in record.values()}
-        self.record_flags = np.array([name in recorded_groups for name in c.group_names], dtype=np.bool_)
+            view_rows.append((g, int(c.group_start[g]) + int(start), int(c.group_start[g]) + stop))
+        self._labels = list(self.views)
+        self._view_table = np.asarray(view_rows, dtype=np.int64).reshape(-1, 3)
+        self._view_sizes = sum(stop - start for _, start, stop in view_rows)
         self.chunk_steps = int(chunk_steps)
-        n_recorded_neurons = int(sum(c.group_stop[g] - c.group_start[g] for g in range(len(c.group_names))
-                                     if self.record_flags[g]))
-        self._rec_index = np.zeros(max(1, n_recorded_neurons * self.chunk_steps), dtype=np.int64)
-        self._rec_step = np.zeros_like(self._rec_index)
-        self.recorded = {label: _GrowingSpikes() for label in self.views}
+        if self.chunk_steps < 1:
+            raise FastEngineError(f"NetworkExecutor.chunk_steps: must be >= 1 (got {chunk_steps})")
+        self.group_mode = self._threshold_modes()
+        self._rec = np.zeros((3, max(1024, 4 * self.chunk_steps * self._view_sizes)), dtype=np.int64)
+        self._spikes_cache = {}
+        self._window_label = None
+        n_samples = 1
+        table = np.zeros((2, 1))
+        if window is not None:
+            label, n_samples, table = window
+            if label not in self.views:
+                raise FastEngineError(f"NetworkExecutor.window: {label!r} is not recorded (recorded: {self._labels})")
+            start, stop = self.views[label]
+            table = np.ascontiguousarray(table, dtype=np.float64)
+            if table.shape != (2, stop - start) or not (isinstance(n_samples, (int, np.integer)) and n_samples >= 1):
+                raise FastEngineError(f"NetworkExecutor.window: need n_samples >= 1 and a table of shape "
+                                      f"(2, {stop - start}) (got {n_samples!r}, {table.shape})")
+            self._window_label = label
+        self._window_samples = int(n_samples)
+        self._pack(table)
         self.reset()
+
+    def _threshold_modes(self):
+        """:data:`MODE_FUSED` for each LIF group where it is exact (see there), else :data:`MODE_SCAN`."""
+        c = self.compiled
+        mode = np.full(len(c.group_names), MODE_SCAN, dtype=np.int64)
+        for g in range(len(c.group_names)):
+            if (c.group_kind[g] == KIND_LIF and c.group_refractory[g] == 1 and c.group_v_th[g] >= 0.0
+                    and 0.0 <= c.group_factor[g] < 1.0 and g < 63):
+                mode[g] = MODE_FUSED
+        return mode
+
+    def _pack(self, window_table):
+        """The kernel's tables and state in two flat arrays (fewer arguments: a cheaper call).
+
+        ``self._ints`` (int64): the header (``_S_*``), the group table (columns ``_G_*``), the
+        pathway table (``_P_*``), the view table (group, start, stop), ``list_count``, ``lists``
+        and the window's ring (rows 0-1: index and step of the last spikes; rows 2-4:
+        :func:`_pairwise_sum`'s stack). ``self._floats`` (float64): the groups' factor, threshold
+        and flush bound (``_GF_*``), the pathways' uniform weights, the window's table and its
+        work area (the sums and count, the two value buffers, the partial sums).
+        """
+        c = self.compiled
+        n_groups, n_pathways, n_views = len(c.group_names), len(c.pathway_source), len(self._view_table)
+        groups = np.zeros((n_groups, 6), dtype=np.int64)
+        groups[:, _G_START] = c.group_start
+        groups[:, _G_STOP] = c.group_stop
+        groups[:, _G_KIND] = c.group_kind
+        groups[:, _G_REFRACTORY] = c.group_refractory
+        groups[:, _G_MODE] = self.group_mode
+        groups[:, _G_FLUSH_PERIOD] = [_flush_period(float(c.group_factor[g]), float(c.group_flush[g]))
+                                      for g in range(n_groups)]
+        pathways = np.zeros((n_pathways, 5), dtype=np.int64)
+        pathways[:, _P_SOURCE] = c.pathway_source
+        pathways[:, _P_TARGET] = c.pathway_target
+        pathways[:, _P_BASE] = c.pathway_indptr_base
+        pathways[:, _P_COUNT] = c.pathway_count_term
+        pathways[:, _P_UNIFORM] = c.pathway_uniform
+        ring_length = max(self._window_samples, _PAIRWISE_DEPTH)
+        int_parts = [("groups", groups.size), ("pathways", pathways.size), ("views", self._view_table.size),
+                     ("list_count", n_groups), ("lists", c.n_neurons), ("ring", 5 * ring_length)]
+        at, offsets = _S_HEADER, {}
+        for name, size in int_parts:
+            offsets[name] = (at, at + size)
+            at += size
+        ints = np.zeros(at, dtype=np.int64)
+        groups_f = np.zeros((n_groups, 3))
+        groups_f[:, _GF_FACTOR] = c.group_factor
+        groups_f[:, _GF_V_TH] = c.group_v_th
+        groups_f[:, _GF_FLUSH] = c.group_flush
+        work_length = 3 + 2 * self._window_samples + _PAIRWISE_DEPTH
+        float_parts = [("groups_f", groups_f.size), ("weights", n_pathways), ("table", window_table.size),
+                       ("work", work_length)]
+        at = 0
+        for name, size in float_parts:
+            offsets[name] = (at, at + size)
+            at += size
+        floats = np.zeros(at)
+        header = {_S_N_GROUPS: n_groups, _S_N_PATHWAYS: n_pathways, _S_N_VIEWS: n_views,
+                  _S_GROUPS_AT: offsets["groups"][0], _S_PATHWAYS_AT: offsets["pathways"][0],
+                  _S_VIEWS_AT: offsets["views"][0], _S_LIST_COUNT_AT: offsets["list_count"][0],
+                  _S_LISTS_AT: offsets["lists"][0], _S_RING_AT: offsets["ring"][0], _S_RING_LENGTH: ring_length,
+                  _S_GROUPS_F_AT: offsets["groups_f"][0], _S_WEIGHTS_AT: offsets["weights"][0],
+                  _S_TABLE_AT: offsets["table"][0], _S_TABLE_LENGTH: window_table.shape[1],
+                  _S_WORK_AT: offsets["work"][0], _S_WORK_LENGTH: work_length,
+                  _S_INPUT_GROUP: c.input_group, _S_RING_STEPS: self.ring_steps,
+                  _S_ALWAYS_SCAN: int(self.always_scan),
+                  _S_WINDOW_VIEW: self._labels.index(self._window_label) if self._window_label is not None else -1,
+                  _S_WINDOW_SAMPLES: self._window_samples, _S_VIEW_SIZES: self._view_sizes}
+        for key, value in header.items():
+            ints[key] = value
+
+        def part(array, name, shape=None):
+            lo, hi = offsets[name]
+            view = array[lo:hi]
+            return view.reshape(shape) if shape is not None else view
+
+        part(ints, "groups")[:] = groups.ravel()
+        part(ints, "pathways")[:] = pathways.ravel()
+        part(ints, "views")[:] = self._view_table.ravel()
+        part(floats, "groups_f")[:] = groups_f.ravel()
+        part(floats, "weights")[:] = c.pathway_weight
+        part(floats, "table")[:] = window_table.ravel()
+        self._ints, self._floats = ints, floats
+        # views into the two arrays, for the Python side
+        self._scalars = ints[:_S_HEADER]
+        self._groups = part(ints, "groups", groups.shape)
+        self._pathways = part(ints, "pathways", pathways.shape)
+        self._list_count = part(ints, "list_count")
+        self._lists = part(ints, "lists")
+        self._window_ring = part(ints, "ring", (5, ring_length))
+        self._groups_f = part(floats, "groups_f", groups_f.shape)
+        self._window_table = part(floats, "table", window_table.shape)
+        self._window_work = part(floats, "work")
 
     def reset(self):
         """Back to step 0: v = 0, no spikes, nothing recorded (the ring buffer is left alone)."""
@@ -694,43 +1106,82 @@ class NetworkExecutor:
         self.v = np.zeros(n)
         self.last_step = np.full(n, -(1 << 40), dtype=np.int64)  # Brian2: lastspike = -10000 s
         self.event_count = np.zeros(n, dtype=np.int32)
-        self.spikes = np.zeros(n, dtype=np.int64)
-        self.spike_count = np.zeros(len(c.group_names), dtype=np.int64)
+        self._lists[:] = 0
+        self._list_count[:] = 0
         if not self.always_scan:
             self.slot_events[:] = 0
-        for spikes in self.recorded.values():
-            spikes.clear()
+        for key in (_S_RECORDED, _S_WINDOW_HEAD, _S_WINDOW_TOTAL, _S_WINDOW_SAMPLES_NOW):
+            self._scalars[key] = 0
+        self._window_work[:3] = 0.0
+        self._spikes_cache = {}
+        self._bind()
+
+    def _bind(self):
+        """The kernel's arguments after ``step0, n_steps`` (rebuilt when an array is replaced)."""
+        c = self.compiled
+        self._arguments = (self._ints, self._floats, c.indptr, c.post, c.weight, self.v, self.last_step,
+                           self.event_count, self.counts, self.slot_events, self.slot_cells, self._rec)
+
+    @property
+    def spikes(self):
+        """Each group's spikes of the last step: ``spikes[group_start[g] : + spike_count[g]]``."""
+        return self._lists[:self.compiled.n_neurons]
+
+    @property
+    def spike_count(self):
+        """Spikes of each group in the last step."""
+        return self._list_count[:len(self.compiled.group_names)]
 
     def advance(self, n_steps):
         """Compute the next ``n_steps`` steps."""
-        c = self.compiled
         done = 0
+        chunk_steps = self.chunk_steps
         while done < n_steps:
-            chunk = min(self.chunk_steps, n_steps - done)
-            n_rec = _advance_kernel(
-                self.step, chunk, self.v, self.last_step, self.event_count, c.refractory_steps, c.neuron_group,
-                c.group_start, c.group_stop, c.group_kind, c.group_factor, c.group_v_th, c.group_refractory,
-                c.group_flush, c.pathway_source, c.pathway_target, c.pathway_indptr_base, c.pathway_count_term,
-                c.pathway_uniform, c.pathway_weight,
-                c.indptr, c.post, c.weight, c.input_group, self.counts, self.ring_steps, self.slot_events,
-                self.slot_cells,
-                self.always_scan, self.spikes, self.spike_count, self.record_flags, self._rec_index, self._rec_step)
-            if n_rec:
-                self._store(n_rec)
-            self.step += chunk
-            done += chunk
+            chunk = min(chunk_steps, n_steps - done)
+            computed = _advance_kernel(self.step, chunk, *self._arguments)
+            self.step += computed
+            done += computed
+            if computed < chunk:  # the recording is full: make room, go on
+                self._grow()
 
-    def _store(self, n_rec):
-        c = self.compiled
-        index, step = self._rec_index[:n_rec], self._rec_step[:n_rec]
-        for label, spikes in self.recorded.items():
-            start, stop = self.views[label]
-            mine = (index >= start) & (index < stop)
-            spikes.extend(index[mine] - start, step[mine])
+    def _grow(self):
+        needed = int(self._scalars[_S_RECORDED]) + max(1, self._view_sizes)
+        rec = np.zeros((3, max(needed, 2 * self._rec.shape[1])), dtype=np.int64)
+        n = int(self._scalars[_S_RECORDED])
+        rec[:, :n] = self._rec[:, :n]
+        self._rec = rec
+        self._bind()
+
+    @property
+    def n_recorded(self):
+        """Spikes recorded so far, all labels together."""
+        return int(self._scalars[_S_RECORDED])
 
     def spikes_of(self, label):
-        """(indices, steps) recorded under ``label`` (views, valid until the next :meth:`advance`)."""
-        return self.recorded[label].arrays()
+        """(indices, steps) recorded under ``label`` (arrays valid until the next :meth:`advance`)."""
+        if label not in self.views:
+            raise FastEngineError(f"NetworkExecutor.spikes_of: {label!r} is not recorded (recorded: {self._labels})")
+        n = int(self._scalars[_S_RECORDED])
+        if len(self._labels) == 1:
+            return self._rec[0, :n], self._rec[1, :n]
+        cached = self._spikes_cache.get(label)
+        if cached is not None and cached[0] == n:
+            return cached[1], cached[2]
+        mine = self._rec[2, :n] == self._labels.index(label)
+        index, step = self._rec[0, :n][mine], self._rec[1, :n][mine]
+        self._spikes_cache[label] = (n, index, step)
+        return index, step
+
+    @property
+    def window_sums(self):
+        """(sum of ``table[0]``, sum of ``table[1]``, count) over the window, after the last kernel call.
+
+        The window is the last ``n_samples`` spikes recorded under the window's label, less those
+        of steps before ``step - n_samples``, in their order (step, then index); each sum is
+        ``numpy.sum`` of the values in that order, bit for bit (:func:`_pairwise_sum`).
+        """
+        work = self._window_work
+        return float(work[0]), float(work[1]), int(work[2])
 
 
 class FastHoughNetwork(SpikingHoughNetwork):
@@ -750,6 +1201,13 @@ class FastHoughNetwork(SpikingHoughNetwork):
     ----------
     compiled : CompiledNetwork
     executor : NetworkExecutor
+    fed_events : int
+        Events fed since the last :meth:`reset` (those of refused feeds not counted).
+    fed_wait_us : int
+        Their summed wait (µs) from each event to the start of its step, ``t0_us + step·dt - t``
+        with ``step = ceil((t - t0_us)/dt)`` (lateness ignored): ``fed_wait_us / fed_events`` is
+        the mean event → network delay that :class:`models.closed_loop.SpikingVisionPath` reports,
+        exact in integers, without a pass over the events in Python.
 
     Notes
     -----
@@ -783,6 +1241,9 @@ class FastHoughNetwork(SpikingHoughNetwork):
     def _compile(self):
         from models.hough_snn import LAYER_NAMES
 
+        if "t0_us" in self.__dict__:  # taken over from a SpikingHoughNetwork: now the property's
+            self._t0_us = int(self.__dict__.pop("t0_us"))
+
         self.compiled = compile_network(self.network)
         # The description's objects are executed by the kernel, never by a Brian2 run: tell Brian2
         # so that it does not warn, when they are deleted, that they were never in a run network.
@@ -800,9 +1261,19 @@ class FastHoughNetwork(SpikingHoughNetwork):
         self._counts[:] = 0
         self._slot_events = np.zeros(self._ring_steps, dtype=np.int64)
         self._slot_cells = np.zeros(self._ring_steps * self.n_cells, dtype=np.int64)
+        # the moving average's window: sin and cos of each memory index's doubled angle, computed
+        # by the same NumPy operations as models.hough_geometry.doubled_angle_mean
+        doubled = np.deg2rad(2.0 * geometry.angle_index_to_deg(np.arange(self.n_angles), self.n_angles))
+        table = np.stack([np.sin(doubled), np.cos(doubled)])
         self.executor = NetworkExecutor(self.compiled, counts=self._counts, ring_steps=self._ring_steps,
                                         record=record, chunk_steps=int(self.params.feed_period_steps),
-                                        slot_events=self._slot_events, slot_cells=self._slot_cells)
+                                        slot_events=self._slot_events, slot_cells=self._slot_cells,
+                                        window=("memory", int(self.params.moving_average_samples), table))
+        self._smoothed_cache = {}
+        self.fed_events = 0
+        self.fed_wait_us = 0
+        self._window_sums_view = self.executor._window_work[:3]  # the kernel's window sums and count
+        self._last_window = (None, None)
         self._layer_names = dict(LAYER_NAMES)
         period = self.engine_period
         self._steps_per_period = int(round(float(period / self.params.dt)))
@@ -810,6 +1281,10 @@ class FastHoughNetwork(SpikingHoughNetwork):
             raise FastEngineError(f"FastHoughNetwork.engine_period: {period} must be a whole number of steps "
                                   f"(dt {self.params.dt})")
         self._engine_network = None
+        self._feed_params = np.asarray([self.width, self.height, self.t0_us, int(self.dt_us), self._ring_steps,
+                                        self.n_columns, self.n_cells, int(self.params.downsample_shift)],
+                                       dtype=np.int64)
+        self._feed_steps = np.zeros(4096, dtype=np.int64)  # the feed kernel's scratch
 
     @property
     def engine_network(self):
@@ -831,6 +1306,18 @@ class FastHoughNetwork(SpikingHoughNetwork):
         target = (period + 1) * self._steps_per_period
         if target > self.executor.step:
             self.executor.advance(target - self.executor.step)
+
+    @property
+    def t0_us(self):
+        """Event time (µs) of step 0 (int)."""
+        return self._t0_us
+
+    @t0_us.setter
+    def t0_us(self, value):
+        self._t0_us = int(value)
+        params = self.__dict__.get("_feed_params")
+        if params is not None:  # the feed kernel's copy
+            params[_F_T0_US] = self._t0_us
 
     @property
     def current_step(self):
@@ -861,38 +1348,60 @@ class FastHoughNetwork(SpikingHoughNetwork):
 
         The same checks, steps and errors; the counts are added per event (cost grows with the
         events, not with the ring buffer's size) and the kernel is told which steps have events.
+        An array of :data:`plant.events.EVENT_DTYPE` goes to the kernel as it is (no copy).
         """
-        from models import hough_geometry as geometry
-        from models.hough_snn import _check_events, _plan_recording
-
-        _check_events(events, "FastHoughNetwork.feed")
-        if len(events) == 0:
+        dtype = getattr(events, "dtype", None)
+        if not ((dtype is EVENT_DTYPE or dtype == EVENT_DTYPE) and events.flags.c_contiguous):
+            events = self._as_event_array(events)
+        n = events.shape[0]
+        if n == 0:
             return
-        now = self.current_step
-        # contiguous copies: one compiled signature for every feed (a lone event's field is
-        # contiguous, a longer array's field is strided)
-        x, y, t = (np.ascontiguousarray(events[name]) for name in ("x", "y", "t"))
-        status, where, late = _feed_kernel(
-            x, y, t, self.width, self.height, self.t0_us, int(self.dt_us), now,
-            self._ring_steps, self.n_columns, self.n_cells, int(self.params.downsample_shift), self._counts,
-            self._slot_events, self._slot_cells)
+        now = self.executor.step
+        if n > len(self._feed_steps):
+            self._feed_steps = np.zeros(max(n, 2 * len(self._feed_steps)), dtype=np.int64)
+        status, where, late, wait = _feed_kernel(events, self._feed_params, now, self._counts, self._slot_events,
+                                                 self._slot_cells, self._feed_steps)
+        if status != _FEED_OK:
+            self._raise_feed_error(events, status, where, now)
+        if late:
+            self.late_events += late
+        self.fed_events += n
+        self.fed_wait_us += wait
+
+    def _as_event_array(self, events):
+        """``events`` as a C-contiguous EVENT_DTYPE array (the checks of the base class first)."""
+        _check_events(events, "FastHoughNetwork.feed")
+        if events.dtype == EVENT_DTYPE:
+            return np.ascontiguousarray(events)
+        converted = np.zeros(len(events), dtype=EVENT_DTYPE)
+        for name, limit, size in (("x", self.width, "width"), ("y", self.height, "height")):
+            values = np.asarray(events[name], dtype=np.int64)
+            bad = (values < 0) | (values >= limit)
+            if np.any(bad):  # before the cast to int16, which could bring a value into range
+                raise HoughNetworkError(f"FastHoughNetwork.feed: event {name} = {int(values[bad][0])} px is outside "
+                                        f"the sensor ({size} {limit} px)")
+            converted[name] = values
+        converted["t"] = np.asarray(events["t"], dtype=np.int64)
+        return converted
+
+    def _raise_feed_error(self, events, status, where, now):
         if status == _FEED_OUTSIDE_X or status == _FEED_OUTSIDE_Y:
             outside_x = status == _FEED_OUTSIDE_X
             name, size, limit = ("x", "width", self.width) if outside_x else ("y", "height", self.height)
             raise HoughNetworkError(f"FastHoughNetwork.feed: event {name} = {int(events[name][where])} px is outside "
                                     f"the sensor ({size} {limit} px)")
-        if status == _FEED_BEYOND_HORIZON:
-            horizon = now + self._ring_steps
-            raise HoughNetworkError(
-                f"FastHoughNetwork.feed: event t = {int(events['t'][where])} µs is beyond the input buffer's horizon "
-                f"(t <= {self.t0_us + (horizon - 1) * int(self.dt_us)} µs at step {now}, {self._ring_steps} steps)")
-        self.late_events += int(late)
+        horizon = now + self._ring_steps
+        raise HoughNetworkError(
+            f"FastHoughNetwork.feed: event t = {int(events['t'][where])} µs is beyond the input buffer's horizon "
+            f"(t <= {self.t0_us + (horizon - 1) * int(self.dt_us)} µs at step {now}, {self._ring_steps} steps)")
 
     def reset(self, t0_us=0):
         """Back to step 0 at ``t0_us``: no events, no spikes (the Brian2 description is untouched)."""
         self._counts[:] = 0
         self.t0_us = int(t0_us)
         self.late_events = 0
+        self.fed_events = 0
+        self.fed_wait_us = 0
         self.executor.reset()
 
     def layer_spikes(self, layer):
@@ -920,31 +1429,39 @@ class FastHoughNetwork(SpikingHoughNetwork):
     def smoothed_angle_deg(self):
         """As :meth:`models.hough_snn.SpikingHoughNetwork.smoothed_angle_deg`, the same value.
 
-        The average is a function of the window's memory indices alone; windows seen before (the
-        memory holds one angle for many steps) are looked up instead of recomputed.
+        The kernel keeps the last ``moving_average_samples`` memory spikes and, after each call,
+        the NumPy sums (bit for bit, :attr:`NetworkExecutor.window_sums`) of the sines and cosines
+        of their doubled angles over the window; the mean's angle is computed from them as
+        :func:`models.hough_geometry.doubled_angle_mean` does, and looked up when the sums were
+        seen before (the memory holds one angle for many steps).
         """
-        from models import hough_geometry as geometry
-
-        index, steps = self._memory_spikes()
-        if len(index) == 0:
-            return None
-        n = self.params.moving_average_samples
-        first = max(len(index) - n, 0)
-        window_index, window_steps = index[first:], steps[first:]
-        if window_steps[0] < self.current_step - n:  # some of the last n spikes are too old
-            keep = window_steps >= self.current_step - n
-            if not np.any(keep):
-                return None
-            window_index = window_index[keep]
-        key = window_index.tobytes()
-        cache = self.__dict__.setdefault("_smoothed_cache", {})
-        value = cache.get(key)
-        if value is None:
-            value = geometry.doubled_angle_mean(geometry.angle_index_to_deg(window_index, self.n_angles))
-            if len(cache) >= self._SMOOTHED_CACHE_SIZE:
-                cache.clear()
-            cache[key] = value
+        key = self._window_sums_view.tobytes()  # (sum of sines, sum of cosines, count) as bytes
+        if key == self._last_window[0]:  # the window of the last call (one angle held)
+            return self._last_window[1]
+        if key[16:] == _NO_SAMPLES:
+            value = None
+        else:
+            value = self._smoothed_cache.get(key)
+            if value is None:
+                work = self._window_sums_view
+                value = doubled_angle_mean_of_sums(work[0], work[1], int(work[2]))
+                if len(self._smoothed_cache) >= self._SMOOTHED_CACHE_SIZE:
+                    self._smoothed_cache.clear()
+                self._smoothed_cache[key] = value
+        self._last_window = (key, value)
         return value
+
+
+#: The bytes of a count of 0.0 (an empty window) in the window's key.
+_NO_SAMPLES = np.float64(0.0).tobytes()
+
+
+def doubled_angle_mean_of_sums(sum_sin, sum_cos, count):
+    """:func:`models.hough_geometry.doubled_angle_mean` from the NumPy sums of the doubled angles'
+    sines and cosines over ``count`` samples: the same operations, the same value (°)."""
+    mean_sin = np.float64(sum_sin) / np.intp(count)
+    mean_cos = np.float64(sum_cos) / np.intp(count)
+    return float(wrap_axial(0.5 * np.rad2deg(np.arctan2(mean_sin, mean_cos))))
 
 
 def brian2_layer_spikes(snn, layer):

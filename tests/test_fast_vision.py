@@ -209,3 +209,209 @@ def test_sweep_runner_gives_the_same_summary_as_the_brian2_runner():
         np.testing.assert_array_equal(traces_f[name], traces_b[name], err_msg=name)
     summary_f.pop("wall_s"), summary_b.pop("wall_s")
     assert json.dumps(summary_f, sort_keys=True) == json.dumps(summary_b, sort_keys=True)  # NaN-safe
+
+
+# ---------------------------------------------------------------- the kernel's shortcuts (issue 7)
+
+
+def test_threshold_modes_follow_the_conditions_of_the_fused_pass():
+    """MODE_FUSED only for refractory period 1 step, threshold >= 0 and decay factor in [0, 1)."""
+    from models.fast_vision import MODE_FUSED, MODE_SCAN
+    from models.hough_snn import HoughParameters
+
+    fast = FastHoughNetwork(WIDTH, HEIGHT)
+    modes = dict(zip(fast.compiled.group_names, fast.executor.group_mode))
+    assert modes == {"hough_layer": MODE_FUSED, "hough_angles": MODE_FUSED, "hough_input": MODE_SCAN}
+    slow = FastHoughNetwork(WIDTH, HEIGHT, params=HoughParameters(hough_refractory_steps=3, angle_threshold=-0.25))
+    modes = dict(zip(slow.compiled.group_names, slow.executor.group_mode))
+    assert modes["hough_layer"] == MODE_SCAN and modes["hough_angles"] == MODE_SCAN
+
+
+def test_negative_threshold_takes_the_general_path_and_equals_brian2(horizon_events):
+    """Angle layers with v_th = -0.25 (MODE_SCAN): a compartment at rest (v = 0) fires, an inhibited
+    one does not; each spike of each layer and its step as Brian2's."""
+    from models.hough_snn import HoughParameters
+
+    params = HoughParameters(angle_threshold=-0.25)
+    events = horizon_events[horizon_events["t"] < 15_000]
+    layers = ("hough", "readout", "cleanup", "memory")
+    brian = SpikingHoughNetwork(WIDTH, HEIGHT, params=params, monitor_layers=layers[:-1])
+    estimate_angles_snn(events, WIDTH, HEIGHT, network=brian)
+    fast = FastHoughNetwork(WIDTH, HEIGHT, params=params, monitor_layers=layers[:-1])
+    estimate_angles_fast(events, WIDTH, HEIGHT, network=fast)
+    for layer in layers:
+        index_b, step_b = brian2_layer_spikes(brian, layer)
+        index_f, step_f = fast.layer_spikes(layer)
+        assert len(index_b) > 50
+        np.testing.assert_array_equal(step_f, step_b)
+        np.testing.assert_array_equal(index_f, index_b)
+    # the negative threshold mattered: every read-out neuron fires at rest in every step (with a
+    # threshold >= 0 a read-out spike needs a Hough spike of its θ), and the clean-up neurons that
+    # the read-out inhibits below -0.25 do not
+    _, readout_step = fast.layer_spikes("readout")
+    np.testing.assert_array_equal(np.bincount(readout_step), np.full(fast.current_step, 90))
+    _, cleanup_step = fast.layer_spikes("cleanup")
+    per_step = np.bincount(cleanup_step, minlength=fast.current_step)[1:]
+    assert per_step.min() >= 1 and per_step.max() < 90
+
+
+def test_any_split_of_the_steps_into_calls_gives_the_same_spikes_and_v(horizon_events):
+    """The fused pass is not applied across calls: 1-, 3-, 7- and 20-step calls, the same state."""
+    events = horizon_events[horizon_events["t"] < 30_000]
+    reference = FastHoughNetwork(WIDTH, HEIGHT, monitor_layers=("hough",))
+    split = FastHoughNetwork(WIDTH, HEIGHT, monitor_layers=("hough",))
+    bounds = np.searchsorted(events["t"], np.arange(0, 30_001, 1000), side="right")
+    for k in range(30):
+        reference.feed(events[bounds[k]:bounds[k + 1]])
+        reference.advance(20)  # one call of 20 steps
+        split.feed(events[bounds[k]:bounds[k + 1]])
+        for n in (1, 3, 7, 9):  # four calls of 20 steps in all
+            split.advance(n)
+    assert split.current_step == reference.current_step == 600
+    assert len(reference.layer_spikes("hough")[0]) > 1000  # the Hough layer was busy
+    for layer in ("hough", "memory"):
+        for a, b in zip(split.layer_spikes(layer), reference.layer_spikes(layer)):
+            np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(split.layer_v("hough"), reference.layer_v("hough"))
+    assert split.smoothed_angle_deg() == reference.smoothed_angle_deg() is not None
+
+
+def test_kernel_sum_is_numpy_sum_bit_for_bit():
+    """The window's sums use NumPy's pairwise summation: equal to numpy.sum for every length."""
+    from models.fast_vision import numpy_sum
+
+    rng = np.random.default_rng(11)
+    lengths = list(range(0, 300)) + [511, 512, 1000, 4097]
+    for n in lengths:
+        values = np.sin(rng.uniform(-3.0, 3.0, n)) * 10.0 ** rng.uniform(-3.0, 3.0, n)
+        assert numpy_sum(values) == np.sum(values), n
+        if n:
+            assert numpy_sum(values) / n == values.mean(), n
+    assert str(numpy_sum(np.array([-0.0]))) == str(np.sum(np.array([-0.0])))  # the sign of zero too
+
+
+def test_doubled_angle_mean_from_the_sums_equals_hough_geometry():
+    """Random windows of memory indices: the kernel's table and sums give doubled_angle_mean exactly."""
+    from models import hough_geometry as geometry
+    from models.fast_vision import doubled_angle_mean_of_sums, numpy_sum
+
+    n_angles = 90
+    sin_table, cos_table = FastHoughNetwork(WIDTH, HEIGHT).executor._window_table  # the kernel's table
+    rng = np.random.default_rng(12)
+    for trial in range(2000):
+        n = int(rng.integers(1, 201))
+        if trial % 3 == 0:  # a memory holding one angle, then another: the usual window
+            index = np.where(np.arange(n) < rng.integers(0, n + 1), rng.integers(0, 90), rng.integers(0, 90))
+        else:
+            index = rng.integers(0, n_angles, n)
+        expected = geometry.doubled_angle_mean(geometry.angle_index_to_deg(index, n_angles))
+        got = doubled_angle_mean_of_sums(numpy_sum(sin_table[index]), numpy_sum(cos_table[index]), n)
+        assert got == expected, (trial, index)
+
+
+def test_smoothed_angle_equals_the_base_class_every_millisecond(horizon_events):
+    """The kernel's window against SpikingHoughNetwork.smoothed_angle_deg on the same state, each ms."""
+    events = horizon_events[horizon_events["t"] < 60_000]
+    fast = FastHoughNetwork(WIDTH, HEIGHT)
+    bounds = np.searchsorted(events["t"], np.arange(0, 60_001, 1000), side="right")
+    seen = 0
+    for k in range(60):
+        fast.feed(events[bounds[k]:bounds[k + 1]])
+        fast.advance(20)
+        expected = SpikingHoughNetwork.smoothed_angle_deg(fast)  # from the recorded memory spikes
+        assert fast.smoothed_angle_deg() == expected, k
+        seen += expected is not None
+    assert seen > 50
+    fast.reset()
+    assert fast.smoothed_angle_deg() is None
+
+
+def test_window_keeps_only_the_last_samples_of_recent_steps():
+    """A window over sporadic spikes (input cells): the last n spikes, less those older than n steps."""
+    from models.fast_vision import NetworkExecutor, numpy_sum
+
+    fast = FastHoughNetwork(WIDTH, HEIGHT, monitor_layers=("input",))
+    c = fast.compiled
+    n_cells = fast.n_cells
+    rng = np.random.default_rng(13)
+    table = rng.uniform(-1.0, 1.0, (2, n_cells))
+    counts = np.zeros_like(fast._counts)
+    executor = NetworkExecutor(c, counts=counts, ring_steps=fast._ring_steps, record=["hough_input"],
+                               chunk_steps=5, window=("hough_input", 6, table))
+    for step in range(300):
+        if rng.uniform() < 0.3:  # now and then one or two cells with an event
+            for cell in rng.integers(0, n_cells, int(rng.integers(1, 3))):
+                counts[(step % fast._ring_steps) * n_cells + cell] += 1
+        executor.advance(1)
+        index, steps = executor.spikes_of("hough_input")
+        last = slice(max(len(index) - 6, 0), len(index))
+        keep = steps[last] >= executor.step - 6
+        window = index[last][keep]
+        assert executor.window_sums == (numpy_sum(table[0][window]), numpy_sum(table[1][window]), len(window))
+
+
+def test_feed_takes_other_event_layouts_with_the_same_checks():
+    """Strided and other-dtype event arrays: the same queue, and an x that int16 would wrap is refused."""
+    contiguous = make_events([0, 5, 100, 7], [0, 9, 50, 3], [0, 40, 60, 999], [1, 0, 1, 1])
+    wide = np.zeros(4, dtype=[("t", np.int64), ("x", np.int32), ("y", np.int32), ("p", np.int8)])
+    for name in ("t", "x", "y", "p"):
+        wide[name] = contiguous[name]
+    strided = np.repeat(contiguous, 2)[::2]
+    queued = []
+    for events in (contiguous, wide, strided):
+        fast = FastHoughNetwork(WIDTH, HEIGHT)
+        fast.feed(events)
+        queued.append(fast._counts.copy())
+    np.testing.assert_array_equal(queued[1], queued[0])
+    np.testing.assert_array_equal(queued[2], queued[0])
+    assert queued[0].sum() == 4
+    wide["x"][2] = 65536 + 5  # 5 once cast to int16
+    with pytest.raises(HoughNetworkError, match="x = 65541 px is outside the sensor"):
+        fast.feed(wide)
+    with pytest.raises(HoughNetworkError, match="must be an event array"):
+        fast.feed([1, 2, 3])
+
+
+def test_a_full_recording_grows_between_steps_and_changes_nothing(horizon_events):
+    """A recording with room for few spikes: the kernel stops before it overflows, the executor makes
+    room and goes on (also between a fused pass and the step after it): the same spikes and v."""
+    events = horizon_events[horizon_events["t"] < 30_000]
+    bounds = np.searchsorted(events["t"], np.arange(0, 30_001, 1000), side="right")
+    runs = []
+    for room in (None, 100):
+        fast = FastHoughNetwork(WIDTH, HEIGHT, monitor_layers=("hough",))
+        if room is not None:
+            fast.executor._rec = np.zeros((3, room), dtype=np.int64)
+            fast.executor._bind()
+        for k in range(30):
+            fast.feed(events[bounds[k]:bounds[k + 1]])
+            fast.advance(20)
+        runs.append(fast)
+    reference, grown = runs
+    assert grown.executor._rec.shape[1] > 100 and grown.current_step == 600
+    assert len(reference.layer_spikes("hough")[0]) > 1000
+    for layer in ("hough", "memory"):
+        for a, b in zip(grown.layer_spikes(layer), reference.layer_spikes(layer)):
+            np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(grown.layer_v("hough"), reference.layer_v("hough"))
+    assert grown.smoothed_angle_deg() == reference.smoothed_angle_deg() is not None
+
+
+def test_feed_sums_the_wait_of_each_event_to_its_step():
+    """fed_wait_us / fed_events: the delay SpikingVisionPath computes (ceil(t/dt)·dt - t), exactly."""
+    rng = np.random.default_rng(14)
+    t = np.sort(rng.integers(0, 3000, 500))
+    events = make_events(rng.integers(0, WIDTH, 500), rng.integers(0, HEIGHT, 500), t, np.ones(500))
+    fast = FastHoughNetwork(WIDTH, HEIGHT)
+    fast.feed(events[:200])
+    fast.feed(events[200:])
+    with pytest.raises(HoughNetworkError):
+        fast.feed(make_events([0], [0], [10_000_000], [1]))  # refused: not counted
+    t_float = t.astype(float)
+    expected = float(np.sum(np.ceil(t_float / 50.0) * 50.0 - t_float))  # models.closed_loop's formula
+    assert fast.fed_events == 500 and float(fast.fed_wait_us) == expected > 0
+    shifted = FastHoughNetwork(WIDTH, HEIGHT, t0_us=20)  # steps start at 20 µs + k·50 µs
+    shifted.feed(events[t >= 20])
+    assert shifted.fed_wait_us == int(np.sum((20 - t[t >= 20]) % 50))
+    fast.reset()
+    assert fast.fed_events == fast.fed_wait_us == 0
