@@ -490,10 +490,13 @@ class SpikingVisionPath:
         self._wait_sum_us = 0.0
         self._delivered = 0
         self._t_end_us = 0
+        # the compiled network counts the fed events and their waits itself, in exact integers
+        # (the same mean as the sum below; models.fast_vision.FastHoughNetwork.fed_wait_us)
+        self._network_counts_waits = hasattr(snn, "fed_wait_us") and getattr(snn, "t0_us", None) == 0
 
     def observe(self, events, t_end_us, seen_deg=None):
         """Send the millisecond's events to the chip (each enters at the next 50 µs step)."""
-        if len(events):
+        if len(events) and not self._network_counts_waits:
             t = events["t"].astype(float)
             step_start = np.ceil(t / self.dt_us) * self.dt_us
             self._wait_sum_us += float(np.sum(step_start - t))
@@ -521,10 +524,13 @@ class SpikingVisionPath:
 
     def latencies(self):
         """Measured event → network delay (ms), the network's pipeline (ms) and step rate (Hz)."""
-        mean_us = self._wait_sum_us / self._delivered if self._delivered else float("nan")
+        wait_us, delivered = self._wait_sum_us, self._delivered
+        if self._network_counts_waits:
+            wait_us, delivered = float(self.snn.fed_wait_us), int(self.snn.fed_events)
+        mean_us = wait_us / delivered if delivered else float("nan")
         pipeline_ms = float(getattr(self.snn, "pipeline_latency_s", 5 * self.dt_us * 1e-6)) * 1000.0
         return {"event_to_vision_ms": mean_us / 1000.0, "vision_processing_ms": pipeline_ms,
-                "vision_update_rate_hz": 1e6 / self.dt_us, "events_delivered": self._delivered}
+                "vision_update_rate_hz": 1e6 / self.dt_us, "events_delivered": delivered}
 
 
 class EncoderFeedbackPath:

@@ -162,3 +162,21 @@ def test_encoder_path_slope_over_a_long_window():
     error, rate = path.read(1_000_000)
     assert rate == pytest.approx(-100.0, rel=1e-9)
     assert error == pytest.approx(-100.0, rel=1e-12)  # 0 − 100 °/s · 1 s
+
+
+def test_compiled_network_counts_the_event_waits_as_the_path_did():
+    """SpikingVisionPath takes the event → network wait from the compiled network's integer
+    counters; the mean must equal the path's own float sum over the events, exactly."""
+    from models.closed_loop import ClosedLoopConfig, DiskSpec, run_closed_loop
+    from models.fast_vision import build_fast_parts
+
+    config = ClosedLoopConfig(path="snn", disk=DiskSpec(kind="constant", speed_deg_s=1200.0, spin_up_s=0.0),
+                              duration_s=0.05, seed=3)
+    latencies = []
+    for counted_by_network in (True, False):
+        parts = build_fast_parts(config)
+        assert parts.vision._network_counts_waits  # the compiled network has the counters
+        parts.vision._network_counts_waits = counted_by_network
+        latencies.append(run_closed_loop(config, parts=parts).latencies)
+    assert latencies[0]["events_delivered"] == latencies[1]["events_delivered"] > 1000
+    assert latencies[0]["event_to_vision_ms"] == latencies[1]["event_to_vision_ms"]
