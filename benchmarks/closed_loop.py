@@ -79,8 +79,13 @@ def _warm_up_camera(camera):
     spare.events_until(t_us, 1.2 * t_us / 1000.0)
 
 
-def measure_trial(engine, duration_s, seed=0):
-    """Run one trial in this process; returns its figures (a dict). ``engine``: "fast" or "brian2"."""
+def measure_trial(engine, duration_s, seed=0, instrument=True):
+    """Run one trial in this process; returns its figures (a dict). ``engine``: "fast" or "brian2".
+
+    With ``instrument`` the parts' methods are wrapped in stopwatches (``share_s``: where the time
+    goes); each wrapper costs about a microsecond per call, so the real-time factor of the goal
+    comes from a run without them (:func:`measure_fast_trial`).
+    """
     from models.brian_setup import configure_brian
     from models.closed_loop import build_parts, run_closed_loop
     from models.fast_vision import build_fast_parts
@@ -94,14 +99,15 @@ def measure_trial(engine, duration_s, seed=0):
     _warm_up_camera(parts.camera)
     build_s = time.perf_counter() - wall0
     watches = {name: _Stopwatch() for name in ("camera", "plant", "vision_feed", "vision_read", "kernel")}
-    watches["camera"].wrap(parts.camera, "events_until")
-    watches["plant"].wrap(parts.drone, "step")
-    if hasattr(parts.drone, "step_into"):  # the loop steps the plant into its own buffer
-        watches["plant"].wrap(parts.drone, "step_into")
-    watches["vision_feed"].wrap(parts.vision, "observe")
-    watches["vision_read"].wrap(parts.vision, "read")
-    if engine == "fast":
-        watches["kernel"].wrap(parts.vision.snn.executor, "advance")
+    if instrument:
+        watches["camera"].wrap(parts.camera, "events_until")
+        watches["plant"].wrap(parts.drone, "step")
+        if hasattr(parts.drone, "step_into"):  # the loop steps the plant into its own buffer
+            watches["plant"].wrap(parts.drone, "step_into")
+        watches["vision_feed"].wrap(parts.vision, "observe")
+        watches["vision_read"].wrap(parts.vision, "read")
+        if engine == "fast":
+            watches["kernel"].wrap(parts.vision.snn.executor, "advance")
     cpu1 = time.process_time()
     result = run_closed_loop(config, parts=parts)
     cpu_run = time.process_time() - cpu1
@@ -114,6 +120,26 @@ def measure_trial(engine, duration_s, seed=0):
         "estimate_rmse_deg": float(result.latencies.get("estimate_rmse_deg", float("nan"))),
     }
     return figures
+
+
+#: Runs of the trial without stopwatches; the best is the RTF row [chosen: the machines these run
+#: on are shared virtual machines whose speed drifts by up to 40 % within minutes; the best of
+#: three is the least disturbed run, the spread is in the row's note].
+PLAIN_RUNS = 3
+
+
+def measure_fast_trial(duration_s, seed=0, runs=PLAIN_RUNS):
+    """The trial on the compiled kernel in this process: once with stopwatches (where the time
+    goes), then ``runs`` times without (the best: the real-time factor, CPU time and build time of
+    the goal; all walls in ``plain_walls_s``)."""
+    instrumented = measure_trial("fast", duration_s, seed, instrument=True)
+    plains = [measure_trial("fast", duration_s, seed, instrument=False) for _ in range(int(runs))]
+    plain = min(plains, key=lambda figures: figures["wall_s"])
+    plain["plain_walls_s"] = [figures["wall_s"] for figures in plains]
+    plain["share_s"] = instrumented["share_s"]
+    plain["instrumented_wall_s"] = instrumented["wall_s"]
+    plain["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return plain
 
 
 def count_mismatches(duration_s=CHECK_DURATION_S, seed=0):
@@ -163,13 +189,17 @@ def rows_from(fast, brian, check):
     sim = fast["duration_s"]
     rtf = fast["wall_s"] / sim
     share = fast["share_s"]
-    other = fast["wall_s"] - share["camera"] - share["plant"] - share["vision_feed"] - share["vision_read"] \
+    instrumented_wall = fast.get("instrumented_wall_s", fast["wall_s"])
+    walls = fast.get("plain_walls_s", [fast["wall_s"]])
+    other = instrumented_wall - share["camera"] - share["plant"] - share["vision_feed"] - share["vision_read"] \
         - share["kernel"]
     load = f"load average {fast['load_average']:.1f} on {os.cpu_count()} cores"
     rows = [
         {"name": "closed-loop RTF", "value": rtf, "unit": "s/s", "goal": "<= 0.1",
          "note": f"{sim:g} s at {SPEED_DEG_S:g} deg/s, spiking vision on the compiled kernel, camera and plant "
-                 f"included, one process; {fast['n_events'] / sim / 1e3:.0f} k events/s; {load}"},
+                 f"included, one process, no stopwatches, best of {len(walls)} runs (all: "
+                 f"{', '.join(f'{w / sim:.3f}' for w in walls)}); {fast['n_events'] / sim / 1e3:.0f} k events/s; "
+                 f"{load}; with the stopwatches of the rows below {instrumented_wall / sim:.3f}"},
         {"name": "closed-loop RTF (CPU time)", "value": fast["cpu_s"] / sim, "unit": "s/s", "goal": "<= 0.1",
          "note": "the same run's CPU time / simulated time (less sensitive to other processes)"},
         {"name": "closed-loop peak memory", "value": fast["peak_rss_mib"], "unit": "MiB", "goal": "< 1024",
@@ -181,13 +211,14 @@ def rows_from(fast, brian, check):
         {"name": "closed-loop speed-up over Brian2 runtime", "value": (brian["wall_s"] / brian["duration_s"]) / rtf,
          "unit": "x", "goal": ">= 1", "note": "ratio of the two RTFs above"},
         {"name": "closed-loop time: camera", "value": share["camera"] / sim, "unit": "s/s", "goal": "",
-         "note": "EventCamera.events_until, per simulated second"},
+         "note": "EventCamera.events_until, per simulated second (this and the next four rows: a second run of the "
+                 "trial with a stopwatch around each part)"},
         {"name": "closed-loop time: vision kernel", "value": share["kernel"] / sim, "unit": "s/s", "goal": "",
          "note": "the compiled Hough network's 20 steps per ms"},
         {"name": "closed-loop time: feed and read-out", "value": (share["vision_feed"] + share["vision_read"]) / sim,
          "unit": "s/s", "goal": "", "note": "events into the ring buffer; the 200-sample average each ms"},
         {"name": "closed-loop time: plant", "value": share["plant"] / sim, "unit": "s/s", "goal": "",
-         "note": "DualCopter.step, 1 ms each"},
+         "note": "DualCopter.step_into (compiled sub-steps), 1-2 calls per ms"},
         {"name": "closed-loop time: rest of the loop", "value": other / sim, "unit": "s/s", "goal": "",
          "note": "Brian2's clock and network_operation, the loop's Python (encoders, queues, records)"},
         {"name": "closed-loop build time", "value": fast["build_s"], "unit": "s", "goal": "",
@@ -252,7 +283,7 @@ def _child(argv):
     if kind == "check":
         figures = count_mismatches(float(argv[1]))
     else:
-        figures = measure_trial(kind, float(argv[1]))
+        figures = measure_fast_trial(float(argv[1])) if kind == "fast" else measure_trial(kind, float(argv[1]))
     print(json.dumps(figures), flush=True)
 
 
