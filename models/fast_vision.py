@@ -85,9 +85,9 @@ except ImportError:  # pragma: no cover - numba is a dependency of the fast engi
 
 from models import hough_geometry as geometry
 from models.errors import ModelError
-from models.hough_snn import HoughNetworkError, SpikingHoughNetwork, _check_events
+from models.hough_snn import HoughNetworkError, SpikingHoughNetwork
+from models.input_queue import F_T0_US, FEED_OK, feed_parameters, queue_events
 from plant.angles import wrap_axial
-from plant.events import EVENT_DTYPE
 
 __all__ = [
     "FastEngineError",
@@ -826,72 +826,6 @@ def _window_sums(now, n_samples, head, total, ring, table, work, scalars):
     scalars[_S_WINDOW_SAMPLES_NOW] = count
 
 
-_FEED_OK, _FEED_OUTSIDE_X, _FEED_OUTSIDE_Y, _FEED_BEYOND_HORIZON = 0, 1, 2, 3
-
-
-#: Entries of the feed kernel's int64 parameters (FastHoughNetwork._feed_params).
-_F_WIDTH, _F_HEIGHT, _F_T0_US, _F_DT_US, _F_RING_STEPS, _F_N_COLUMNS, _F_N_CELLS, _F_SHIFT = range(8)
-
-
-@njit(cache=True, nogil=True)
-def _feed_kernel(events, params, now, counts, slot_events, slot_cells, steps):
-    """Check and queue events as :meth:`models.hough_snn.SpikingHoughNetwork.feed` does.
-
-    ``events`` is a C-contiguous array of :data:`plant.events.EVENT_DTYPE`, ``params`` the int64
-    sensor, ring and time parameters (``_F_*``), ``steps`` an int64 scratch array at least as long
-    as ``events``. Returns (status, index of the offending event, late events, the events' summed
-    wait in µs from each event to the start of its step, ``t0 + step·dt - t``, lateness ignored).
-    Nothing is queued unless all events pass: step ``ceil((t - t0)/dt)``, a step already computed
-    moves to ``now``, a step at or beyond ``now + ring_steps`` is refused; cell
-    ``(y >> shift)·n_columns + (x >> shift)`` (:func:`models.hough_geometry.input_cell_of_event`).
-    """
-    width, height = params[_F_WIDTH], params[_F_HEIGHT]
-    t0_us, dt_us = params[_F_T0_US], params[_F_DT_US]
-    ring_steps, n_columns, n_cells, shift = params[_F_RING_STEPS], params[_F_N_COLUMNS], params[_F_N_CELLS], \
-        params[_F_SHIFT]
-    n = events.shape[0]
-    bad_x, bad_y = -1, -1
-    worst, worst_k = -1, 0
-    # the step of the last division and its times (t_low, t_high]: sorted events need few divisions
-    step, t_low, t_high = 0, np.int64(1), np.int64(0)
-    for k in range(n):
-        x = events[k].x
-        y = events[k].y
-        if bad_x < 0 and (x < 0 or x >= width):
-            bad_x = k
-        if bad_y < 0 and (y < 0 or y >= height):
-            bad_y = k
-        t = np.int64(events[k].t)
-        if not (t_low < t <= t_high):
-            step = -((t0_us - t) // dt_us)
-            t_high = t0_us + step * dt_us
-            t_low = t_high - dt_us
-        steps[k] = step
-        if step > worst:
-            worst, worst_k = step, k
-    if bad_x >= 0:
-        return _FEED_OUTSIDE_X, bad_x, 0, 0
-    if bad_y >= 0:
-        return _FEED_OUTSIDE_Y, bad_y, 0, 0
-    if max(worst, now) >= now + ring_steps:
-        return _FEED_BEYOND_HORIZON, worst_k, 0, 0
-    late = 0
-    wait = 0
-    for k in range(n):
-        step = steps[k]
-        wait += t0_us + step * dt_us - np.int64(events[k].t)
-        if step < now:
-            step = now
-            late += 1
-        ring_slot = step % ring_steps
-        cell = (np.int64(events[k].y) >> shift) * n_columns + (np.int64(events[k].x) >> shift)
-        if counts[ring_slot * n_cells + cell] == 0:  # a new cell of this step: list it
-            slot_cells[ring_slot * n_cells + slot_events[ring_slot]] = cell
-            slot_events[ring_slot] += 1
-        counts[ring_slot * n_cells + cell] += 1
-    return _FEED_OK, 0, late, wait
-
-
 def _flush_period(factor, flush):
     """Steps between two flushes of a group (1 .. :data:`_MAX_FLUSH_PERIOD`).
 
@@ -1281,9 +1215,8 @@ class FastHoughNetwork(SpikingHoughNetwork):
             raise FastEngineError(f"FastHoughNetwork.engine_period: {period} must be a whole number of steps "
                                   f"(dt {self.params.dt})")
         self._engine_network = None
-        self._feed_params = np.asarray([self.width, self.height, self.t0_us, int(self.dt_us), self._ring_steps,
-                                        self.n_columns, self.n_cells, int(self.params.downsample_shift)],
-                                       dtype=np.int64)
+        self._feed_params = feed_parameters(self.width, self.height, self.t0_us, int(self.dt_us), self._ring_steps,
+                                            self.n_columns, self.n_cells, int(self.params.downsample_shift))
         self._feed_steps = np.zeros(4096, dtype=np.int64)  # the feed kernel's scratch
 
     @property
@@ -1317,7 +1250,7 @@ class FastHoughNetwork(SpikingHoughNetwork):
         self._t0_us = int(value)
         params = self.__dict__.get("_feed_params")
         if params is not None:  # the feed kernel's copy
-            params[_F_T0_US] = self._t0_us
+            params[F_T0_US] = self._t0_us
 
     @property
     def current_step(self):
@@ -1350,50 +1283,21 @@ class FastHoughNetwork(SpikingHoughNetwork):
         events, not with the ring buffer's size) and the kernel is told which steps have events.
         An array of :data:`plant.events.EVENT_DTYPE` goes to the kernel as it is (no copy).
         """
-        dtype = getattr(events, "dtype", None)
-        if not ((dtype is EVENT_DTYPE or dtype == EVENT_DTYPE) and events.flags.c_contiguous):
-            events = self._as_event_array(events)
+        events = self._event_array(events, "FastHoughNetwork.feed")
         n = events.shape[0]
         if n == 0:
             return
         now = self.executor.step
         if n > len(self._feed_steps):
             self._feed_steps = np.zeros(max(n, 2 * len(self._feed_steps)), dtype=np.int64)
-        status, where, late, wait = _feed_kernel(events, self._feed_params, now, self._counts, self._slot_events,
+        status, where, late, wait = queue_events(events, self._feed_params, now, self._counts, self._slot_events,
                                                  self._slot_cells, self._feed_steps)
-        if status != _FEED_OK:
-            self._raise_feed_error(events, status, where, now)
+        if status != FEED_OK:
+            self._raise_feed_error(events, status, where, now, "FastHoughNetwork.feed")
         if late:
             self.late_events += late
         self.fed_events += n
         self.fed_wait_us += wait
-
-    def _as_event_array(self, events):
-        """``events`` as a C-contiguous EVENT_DTYPE array (the checks of the base class first)."""
-        _check_events(events, "FastHoughNetwork.feed")
-        if events.dtype == EVENT_DTYPE:
-            return np.ascontiguousarray(events)
-        converted = np.zeros(len(events), dtype=EVENT_DTYPE)
-        for name, limit, size in (("x", self.width, "width"), ("y", self.height, "height")):
-            values = np.asarray(events[name], dtype=np.int64)
-            bad = (values < 0) | (values >= limit)
-            if np.any(bad):  # before the cast to int16, which could bring a value into range
-                raise HoughNetworkError(f"FastHoughNetwork.feed: event {name} = {int(values[bad][0])} px is outside "
-                                        f"the sensor ({size} {limit} px)")
-            converted[name] = values
-        converted["t"] = np.asarray(events["t"], dtype=np.int64)
-        return converted
-
-    def _raise_feed_error(self, events, status, where, now):
-        if status == _FEED_OUTSIDE_X or status == _FEED_OUTSIDE_Y:
-            outside_x = status == _FEED_OUTSIDE_X
-            name, size, limit = ("x", "width", self.width) if outside_x else ("y", "height", self.height)
-            raise HoughNetworkError(f"FastHoughNetwork.feed: event {name} = {int(events[name][where])} px is outside "
-                                    f"the sensor ({size} {limit} px)")
-        horizon = now + self._ring_steps
-        raise HoughNetworkError(
-            f"FastHoughNetwork.feed: event t = {int(events['t'][where])} µs is beyond the input buffer's horizon "
-            f"(t <= {self.t0_us + (horizon - 1) * int(self.dt_us)} µs at step {now}, {self._ring_steps} steps)")
 
     def reset(self, t0_us=0):
         """Back to step 0 at ``t0_us``: no events, no spikes (the Brian2 description is untouched)."""

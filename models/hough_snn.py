@@ -94,9 +94,11 @@ import brian2 as b2
 import numpy as np
 
 from models import hough_geometry as geometry
+from models import input_queue
 from models.brian_setup import CACHE_DIR, collector_frozen, configure_brian
 from models.loihi_lif import LOIHI_SCHEDULE, decay_steps_to_tau, lif_group, lif_synapses, refractory_gate
 from models.errors import ModelError
+from plant.events import EVENT_DTYPE
 
 __all__ = [
     "HoughNetworkError",
@@ -325,6 +327,9 @@ LAYER_NAMES = {
 
 _COUNTS_KEY = "_hough_event_counts"
 
+#: The unused cell lists of :func:`models.input_queue.queue_events` (``list_cells=False``).
+_NO_LIST = np.zeros(1, dtype=np.int64)
+
 
 def _event_count_function(counts, ring_steps):
     """Brian2 function ``take_event_count(i, step, n)``: read and clear one cell's count of a step.
@@ -440,6 +445,10 @@ class SpikingHoughNetwork:
         self.n_angles = p.n_theta
         self._ring_steps = int(p.input_buffer_steps)
         self._counts = np.zeros(self._ring_steps * self.n_cells, dtype=np.int32)
+        self._feed_params = input_queue.feed_parameters(self.width, self.height, self.t0_us, int(self.dt_us),
+                                                        self._ring_steps, self.n_columns, self.n_cells,
+                                                        int(p.downsample_shift))
+        self._feed_steps = np.zeros(4096, dtype=np.int64)  # the feed kernel's scratch
         self._build(set(monitor_layers) | {"memory"})
 
     # ------------------------------------------------------------------ description
@@ -629,32 +638,56 @@ class SpikingHoughNetwork:
             Pixels outside the sensor, or an event beyond the input buffer's horizon
             (``input_buffer_steps`` steps from the current step).
         """
-        _check_events(events, "SpikingHoughNetwork.feed")
-        if len(events) == 0:
+        events = self._event_array(events, "SpikingHoughNetwork.feed")
+        n = events.shape[0]
+        if n == 0:
             return
-        x = np.asarray(events["x"], dtype=np.int64)
-        y = np.asarray(events["y"], dtype=np.int64)
-        for name, values, limit in (("x", x, self.width), ("y", y, self.height)):
+        now = self.current_step
+        if n > len(self._feed_steps):
+            self._feed_steps = np.zeros(max(n, 2 * len(self._feed_steps)), dtype=np.int64)
+        params = self._feed_params
+        params[input_queue.F_T0_US] = self.t0_us
+        # Brian2's input reader scans every cell: no lists of the cells per step (list_cells=False)
+        status, where, late, _ = input_queue.queue_events(events, params, now, self._counts, _NO_LIST, _NO_LIST,
+                                                           self._feed_steps, False)
+        if status != input_queue.FEED_OK:
+            self._raise_feed_error(events, status, where, now, "SpikingHoughNetwork.feed")
+        self.late_events += int(late)
+
+    def _event_array(self, events, where):
+        """``events`` as a C-contiguous :data:`plant.events.EVENT_DTYPE` array (as they are if they are).
+
+        Pixels outside the sensor are refused before any cast to int16, which could wrap them
+        into range.
+        """
+        dtype = getattr(events, "dtype", None)
+        if (dtype is EVENT_DTYPE or dtype == EVENT_DTYPE) and events.flags.c_contiguous:
+            return events
+        _check_events(events, where)
+        if events.dtype == EVENT_DTYPE:
+            return np.ascontiguousarray(events)
+        converted = np.zeros(len(events), dtype=EVENT_DTYPE)
+        for name, limit, size in (("x", self.width, "width"), ("y", self.height, "height")):
+            values = np.asarray(events[name], dtype=np.int64)
             bad = (values < 0) | (values >= limit)
             if np.any(bad):
-                size = "width" if name == "x" else "height"
-                raise HoughNetworkError(f"SpikingHoughNetwork.feed: event {name} = {int(values[bad][0])} px is outside "
+                raise HoughNetworkError(f"{where}: event {name} = {int(values[bad][0])} px is outside "
                                         f"the sensor ({size} {limit} px)")
-        now = self.current_step
-        steps = self.event_steps(events["t"])
-        late = steps < now
-        if np.any(late):
-            self.late_events += int(np.count_nonzero(late))
-            steps = np.where(late, now, steps)
+            converted[name] = values
+        converted["t"] = np.asarray(events["t"], dtype=np.int64)
+        return converted
+
+    def _raise_feed_error(self, events, status, where, now, caller):
+        """The :class:`HoughNetworkError` of a refused feed (``status`` of :func:`models.input_queue.queue_events`)."""
+        if status == input_queue.FEED_OUTSIDE_X or status == input_queue.FEED_OUTSIDE_Y:
+            outside_x = status == input_queue.FEED_OUTSIDE_X
+            name, size, limit = ("x", "width", self.width) if outside_x else ("y", "height", self.height)
+            raise HoughNetworkError(f"{caller}: event {name} = {int(events[name][where])} px is outside "
+                                    f"the sensor ({size} {limit} px)")
         horizon = now + self._ring_steps
-        if steps.max() >= horizon:
-            t_bad = int(np.asarray(events["t"])[np.argmax(steps)])
-            raise HoughNetworkError(
-                f"SpikingHoughNetwork.feed: event t = {t_bad} µs is beyond the input buffer's horizon "
-                f"(t <= {self.t0_us + (horizon - 1) * int(self.dt_us)} µs at step {now}, {self._ring_steps} steps)")
-        cells = geometry.input_cell_of_event(x, y, self.width, self.params.downsample_shift)
-        slots = (steps % self._ring_steps) * self.n_cells + cells
-        np.add.at(self._counts, slots, 1)
+        raise HoughNetworkError(
+            f"{caller}: event t = {int(events['t'][where])} µs is beyond the input buffer's horizon "
+            f"(t <= {self.t0_us + (horizon - 1) * int(self.dt_us)} µs at step {now}, {self._ring_steps} steps)")
 
     # ------------------------------------------------------------------ output
     def _memory_spikes(self):
