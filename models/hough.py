@@ -1,12 +1,16 @@
 """Horizon angle of an event file, by the spiking network or the CPU baseline.
 
-``python -m models.hough EVENTS_FILE --estimator snn|cpu --out angles.csv [--plot PNG]``
+``python -m models.hough EVENTS_FILE --estimator snn|cpu --out angles.csv [--plot PNG]
+[--cleanup ruler|evidence] [--rate 1khz|20khz] [--engine brian2|fast]``
 
 Reads any file :func:`plant.event_io.read_events` takes (``.aedat4``, Event Camera Dataset
 ``.txt``, ``.npz``, ``.h5``) and writes the 1 kHz estimate as CSV with the columns
 ``t_us,angle_deg``: for ``cpu`` the full angle in (−180°, 180°] (dark half on the left of the
 line's direction), for ``snn`` the line's axial angle in [−90°, 90°) after the network's
-200-sample moving average. Updates without an estimate (before the first line is seen) hold
+200-sample moving average, or with ``--rate 20khz`` its raw read-out, one row per 50 µs step.
+``--cleanup evidence`` runs the network with the evidence clean-up
+(:class:`models.hough_snn.HoughParameters` ``cleanup_rule``), ``--engine fast`` on the compiled
+kernel (:mod:`models.fast_vision`, the same spikes). Updates without an estimate (before the first line is seen) hold
 ``nan``. The CSV and the plot are written to a temporary file and renamed, so a crash never leaves
 half a file. Bad files or options give one line ``error: ...`` on stderr and exit code 2.
 """
@@ -21,7 +25,7 @@ import numpy as np
 
 from plant.errors import EventFileError
 
-__all__ = ["main", "estimate", "write_angles_csv", "read_angles_csv", "ESTIMATORS"]
+__all__ = ["main", "estimate", "write_angles_csv", "read_angles_csv", "ESTIMATORS", "CLEANUP_RULES", "RATES", "ENGINES"]
 
 #: The estimators the command line offers.
 ESTIMATORS = ("snn", "cpu")
@@ -39,8 +43,16 @@ class UsageError(Exception):
     """Bad input to the command line: printed as one line, exit code 2."""
 
 
-def estimate(events, width, height, estimator):
-    """1 kHz angle estimate of one recording.
+#: Clean-up rules of the spiking network (``--cleanup``), as :data:`models.hough_snn.CLEANUP_RULES`.
+CLEANUP_RULES = ("ruler", "evidence")
+#: Output rates (``--rate``): the 1 kHz moving average, or the network's raw 20 kHz read-out.
+RATES = ("1khz", "20khz")
+#: Engines of the spiking network (``--engine``): the same spikes (tests/test_fast_vision.py).
+ENGINES = ("brian2", "fast")
+
+
+def estimate(events, width, height, estimator, cleanup="ruler", rate="1khz", engine="brian2"):
+    """Angle estimate of one recording.
 
     Parameters
     ----------
@@ -50,26 +62,48 @@ def estimate(events, width, height, estimator):
         Sensor size (pixels).
     estimator : {"snn", "cpu"}
         Which estimator.
+    cleanup : {"ruler", "evidence"}
+        The spiking network's clean-up rule (:class:`models.hough_snn.HoughParameters`
+        ``cleanup_rule``); ignored by the CPU baseline.
+    rate : {"1khz", "20khz"}
+        The spiking network's 1 kHz moving average or its raw 20 kHz read-out (one row per 50 µs
+        step); the CPU baseline updates at 1 kHz only.
+    engine : {"brian2", "fast"}
+        Brian2's runtime or the compiled kernel (spike for spike the same, 10-20 times faster).
 
     Returns
     -------
     t_us : numpy.ndarray of int64
-        Times (µs), 1 kHz.
+        Times (µs).
     angle_deg : numpy.ndarray
         Full angle (cpu) or axial angle (snn), deg; NaN where there is no estimate.
     """
     if estimator == "cpu":
+        if rate != "1khz":
+            raise UsageError(f"--rate {rate}: the CPU baseline updates at 1 kHz only")
         from models.hough_cpu import estimate_angles_cpu
 
         t_us, angle_deg, _ = estimate_angles_cpu(events, width, height)
         return np.asarray(t_us, np.int64), np.asarray(angle_deg, float)
     if estimator == "snn":
+        for option, value, choices in (("--cleanup", cleanup, CLEANUP_RULES), ("--rate", rate, RATES),
+                                       ("--engine", engine, ENGINES)):
+            if value not in choices:
+                raise UsageError(f"{option}: must be one of {', '.join(choices)} (got {value!r})")
         try:
-            from models.hough_snn import estimate_angles_snn
+            if engine == "fast":
+                from models.fast_vision import estimate_angles_fast as run_network
+            else:
+                from models.hough_snn import estimate_angles_snn as run_network
         except ModuleNotFoundError as missing:
             raise UsageError(f"--estimator snn: the spiking network is not available ({missing})") from None
+        if cleanup == "ruler":  # the default network
+            t20, raw, t1, smooth = run_network(events, width, height)
+        else:
+            from models.hough_snn import HoughParameters
 
-        _, _, t_us, angle_deg = estimate_angles_snn(events, width, height)
+            t20, raw, t1, smooth = run_network(events, width, height, params=HoughParameters(cleanup_rule=cleanup))
+        t_us, angle_deg = (t20, raw) if rate == "20khz" else (t1, smooth)
         return np.asarray(t_us, np.int64), np.asarray(angle_deg, float)
     raise UsageError(f"--estimator: must be one of {', '.join(ESTIMATORS)} (got {estimator!r})")
 
@@ -166,6 +200,14 @@ def build_parser():
     parser.add_argument("--estimator", required=True, choices=ESTIMATORS, help="spiking network or CPU baseline")
     parser.add_argument("--out", required=True, metavar="CSV", help="output CSV (t_us,angle_deg)")
     parser.add_argument("--plot", metavar="PNG", help="also draw the estimate (and the true angle, if the file has it)")
+    parser.add_argument("--cleanup", choices=CLEANUP_RULES, default="ruler",
+                        help="spiking network: clean-up rule (ruler: the paper-sized network; evidence: the angle "
+                             "with the most votes, a more accurate raw read-out at 17x the synapses); default ruler")
+    parser.add_argument("--rate", choices=RATES, default="1khz",
+                        help="spiking network: the 1 kHz moving average (default) or the raw 20 kHz read-out")
+    parser.add_argument("--engine", choices=ENGINES, default="brian2",
+                        help="spiking network: Brian2's runtime (default) or the compiled kernel (same spikes, "
+                             "10-20x faster)")
     parser.add_argument("--width", type=_positive_int, help="sensor width (pixels), for files that do not store it")
     parser.add_argument("--height", type=_positive_int, help="sensor height (pixels), for files that do not store it")
     return parser
@@ -188,7 +230,8 @@ def main(argv=None):
         recording = read_events(args.events_file, width=args.width, height=args.height)
         if len(recording.events) == 0:
             raise UsageError(f"{args.events_file}: has no events")
-        t_us, angle_deg = estimate(recording.events, recording.width, recording.height, args.estimator)
+        t_us, angle_deg = estimate(recording.events, recording.width, recording.height, args.estimator,
+                                   cleanup=args.cleanup, rate=args.rate, engine=args.engine)
         write_angles_csv(out, t_us, angle_deg)
         if args.plot:
             plot_angles(args.plot, t_us, angle_deg, args.estimator, recording.angle_t_us, recording.angle_deg,
@@ -200,7 +243,9 @@ def main(argv=None):
         sys.stderr.write(f"error: {args.events_file}: {problem}\n")
         return 2
     found = int(np.count_nonzero(np.isfinite(angle_deg)))
-    print(f"{args.out}: {len(t_us)} rows at 1 kHz, {found} with an estimate ({args.estimator})")
+    rate = "20 kHz" if args.rate == "20khz" else "1 kHz"
+    what = args.estimator if args.estimator == "cpu" else f"{args.estimator}, {args.cleanup} clean-up"
+    print(f"{args.out}: {len(t_us)} rows at {rate}, {found} with an estimate ({what})")
     return 0
 
 

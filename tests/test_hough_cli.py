@@ -111,3 +111,31 @@ def test_module_runs_from_the_command_line(tmp_path):
                              "--out", str(tmp_path / "a.csv")], capture_output=True, text=True, cwd=REPO, timeout=120)
     assert result.returncode == 2
     assert result.stderr.strip().startswith("error: ") and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_snn_evidence_cleanup_raw_20khz_on_the_compiled_kernel(tmp_path, capsys):
+    """--cleanup evidence --rate 20khz --engine fast: one row per 50 µs step, following the disk."""
+    from plant.angles import axial_difference
+    from plant.camera import record_spinning_disk
+
+    events, t_true, angle_true = record_spinning_disk(600.0, 0.06, seed=5)
+    path = tmp_path / "disk.npz"
+    write_events(path, events, 240, 180, angle_t_us=t_true, angle_deg=angle_true)
+    out = tmp_path / "raw.csv"
+    assert hough.main([str(path), "--estimator", "snn", "--out", str(out), "--cleanup", "evidence",
+                       "--rate", "20khz", "--engine", "fast"]) == 0
+    t_us, angle = hough.read_angles_csv(out)
+    assert np.all(np.diff(t_us) == 50)
+    settled = (t_us >= 10_000) & np.isfinite(angle)
+    assert settled.sum() > 800
+    truth = np.interp(t_us[settled], t_true, np.unwrap(angle_true, period=360.0))
+    # the evidence rule's raw read-out (2° bins, lag included): 0.79° measured here, 0.95° at
+    # 600 °/s in models.vision_accuracy's sweep; the ruler's raw read-out gives 4.3° here
+    assert np.mean(np.abs(axial_difference(angle[settled], truth))) < 1.5
+    assert "20 kHz" in capsys.readouterr().out
+
+
+def test_cpu_refuses_the_20khz_rate(recording, tmp_path, capsys):
+    path, _, _ = recording
+    code = hough.main([str(path), "--estimator", "cpu", "--out", str(tmp_path / "a.csv"), "--rate", "20khz"])
+    assert code == 2 and "1 kHz only" in _one_error_line(capsys.readouterr())
