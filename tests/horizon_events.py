@@ -101,3 +101,18 @@ def _indices_between(sorted_angles, start, span):
     lo = np.searchsorted(sorted_angles, start)
     hi = np.searchsorted(sorted_angles, end - 360.0)
     return np.concatenate([np.arange(lo, len(sorted_angles)), np.arange(0, hi)])
+
+
+def static_line_events(angle_deg, rate_hz, t_from_us, t_to_us, seed, width=240, height=180):
+    """Events at random points of a static line through the centre, at uniform random times in
+    ``[t_from_us, t_to_us)`` (µs), ``rate_hz`` events per second, random polarities."""
+    rng = np.random.default_rng(seed)
+    n = int(rate_hz * (t_to_us - t_from_us) * 1e-6)
+    a = np.deg2rad(angle_deg)
+    s = rng.uniform(-160.0, 160.0, 3 * n)
+    x = np.rint((width - 1) / 2.0 + s * np.cos(a))
+    y = np.rint((height - 1) / 2.0 - s * np.sin(a))
+    inside = (x >= 0) & (x < width) & (y >= 0) & (y < height)
+    x, y = x[inside][:n], y[inside][:n]
+    t = np.sort(rng.integers(t_from_us, t_to_us, len(x)))
+    return make_events(x, y, t, rng.integers(0, 2, len(x)))

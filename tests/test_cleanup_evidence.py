@@ -26,6 +26,7 @@ from models.hough_snn import HoughNetworkError, HoughParameters, SpikingHoughNet
 from models.loihi_lif import LOIHI_SCHEDULE  # noqa: E402
 from plant.angles import axial_difference  # noqa: E402
 from plant.events import make_events  # noqa: E402
+from horizon_events import static_line_events  # noqa: E402
 
 WIDTH, HEIGHT = 240, 180
 DT_US = 50
@@ -93,16 +94,7 @@ def by_step(index, steps):
 
 def line_events(angle_deg, rate_hz, t_from_us, t_to_us, seed):
     """Events at random points of a static line through the centre, uniform random times."""
-    rng = np.random.default_rng(seed)
-    n = int(rate_hz * (t_to_us - t_from_us) * 1e-6)
-    a = np.deg2rad(angle_deg)
-    s = rng.uniform(-160.0, 160.0, 3 * n)
-    x = np.rint((WIDTH - 1) / 2.0 + s * np.cos(a))
-    y = np.rint((HEIGHT - 1) / 2.0 - s * np.sin(a))
-    inside = (x >= 0) & (x < WIDTH) & (y >= 0) & (y < HEIGHT)
-    x, y = x[inside][:n], y[inside][:n]
-    t = np.sort(rng.integers(t_from_us, t_to_us, len(x)))
-    return make_events(x, y, t, rng.integers(0, 2, len(x)))
+    return static_line_events(angle_deg, rate_hz, t_from_us, t_to_us, seed, width=WIDTH, height=HEIGHT)
 
 
 def line_burst(angle_deg, t_us=0, repeat=3):

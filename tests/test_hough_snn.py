@@ -28,6 +28,7 @@ from models.hough_snn import (  # noqa: E402
 from models.loihi_lif import LOIHI_SCHEDULE  # noqa: E402
 from plant.angles import axial_difference  # noqa: E402
 from plant.events import make_events  # noqa: E402
+from horizon_events import static_line_events  # noqa: E402
 
 DT_US = 50
 WIDTH, HEIGHT = 240, 180
@@ -53,16 +54,7 @@ def burst(angle_deg, t_us=0, repeat=1, width=WIDTH, height=HEIGHT):
 
 def random_line_events(angle_deg, rate_hz, duration_us, seed, width=WIDTH, height=HEIGHT):
     """Events at random points of a static line through the centre, uniform random times."""
-    rng = np.random.default_rng(seed)
-    n = int(rate_hz * duration_us * 1e-6)
-    a = np.deg2rad(angle_deg)
-    s = rng.uniform(-160.0, 160.0, 3 * n)
-    x = np.rint((width - 1) / 2.0 + s * np.cos(a))
-    y = np.rint((height - 1) / 2.0 - s * np.sin(a))
-    inside = (x >= 0) & (x < width) & (y >= 0) & (y < height)
-    x, y = x[inside][:n], y[inside][:n]
-    t = np.sort(rng.integers(0, duration_us, len(x)))
-    return make_events(x, y, t, rng.integers(0, 2, len(x)))
+    return static_line_events(angle_deg, rate_hz, 0, duration_us, seed, width=width, height=height)
 
 
 def spikes_by_step(monitor):
