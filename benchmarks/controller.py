@@ -33,8 +33,6 @@ def _open_loop_rtf(duration_s):
 
 
 def _grid_error_bins():
-    import numpy as np
-
     from models.controller_cpu import CpuPD
     from models.controller_snn import ControllerParameters, build_controller_network
 

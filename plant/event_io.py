@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from plant.errors import EventFileError
-from plant.events import EVENT_DTYPE, empty_events
+from plant.events import empty_events
 
 __all__ = [
     "EventRecording",
