@@ -103,9 +103,22 @@ def test_command_line_refuses_a_file_as_folder(tmp_path, capsys):
     assert capsys.readouterr().err.startswith("error: --out")
 
 
+@pytest.fixture
+def cython_brian_target(monkeypatch):
+    """Brian2 on the Cython target for one test (the NumPy target of the suite is ~6x slower on the
+    spiking controller), the previous target restored afterwards."""
+    import brian2 as b2
+
+    previous = b2.prefs.codegen.target
+    monkeypatch.setenv("NEURODRONE_TARGET", "cython")
+    yield
+    b2.prefs.codegen.target = previous
+
+
 @pytest.mark.slow
-def test_full_experiment_reproduces_the_papers_claims(tmp_path):
-    """Table I's claims on the full 6 × 10 s schedule (several minutes)."""
+@pytest.mark.timeout(3600)
+def test_full_experiment_reproduces_the_papers_claims(tmp_path, cython_brian_target):
+    """Table I's claims on the full 6 × 10 s schedule (10-15 minutes on the Cython target)."""
     results = adaptation.run_experiment(tmp_path)
     offset_cpu = results["steady_state_error_deg"]["cpu_pd"]["with_weight"]
     # the CPU PD keeps a steady-state error of roughly 20° (tolerance: 10°..25°, cos(roll) dependence)
