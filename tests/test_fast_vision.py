@@ -43,6 +43,17 @@ def both_runs(horizon_events):
     return brian, brian_out, fast, fast_out
 
 
+def assert_same_run(network, reference):
+    """Two kernel runs on the same input: the same Hough and memory spikes, Hough v and 1 kHz output
+    (the reference's Hough layer busy, so that the comparison means something)."""
+    assert len(reference.layer_spikes("hough")[0]) > 1000
+    for layer in ("hough", "memory"):
+        for a, b in zip(network.layer_spikes(layer), reference.layer_spikes(layer)):
+            np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(network.layer_v("hough"), reference.layer_v("hough"))
+    assert network.smoothed_angle_deg() == reference.smoothed_angle_deg() is not None
+
+
 @pytest.mark.parametrize("layer", LAYERS)
 def test_every_spike_of_every_layer_equals_brian2(both_runs, layer):
     brian, _, fast, _ = both_runs
@@ -268,12 +279,7 @@ def test_any_split_of_the_steps_into_calls_gives_the_same_spikes_and_v(horizon_e
         for n in (1, 3, 7, 9):  # four calls of 20 steps in all
             split.advance(n)
     assert split.current_step == reference.current_step == 600
-    assert len(reference.layer_spikes("hough")[0]) > 1000  # the Hough layer was busy
-    for layer in ("hough", "memory"):
-        for a, b in zip(split.layer_spikes(layer), reference.layer_spikes(layer)):
-            np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(split.layer_v("hough"), reference.layer_v("hough"))
-    assert split.smoothed_angle_deg() == reference.smoothed_angle_deg() is not None
+    assert_same_run(split, reference)
 
 
 def test_kernel_sum_is_numpy_sum_bit_for_bit():
@@ -389,12 +395,7 @@ def test_a_full_recording_grows_between_steps_and_changes_nothing(horizon_events
         runs.append(fast)
     reference, grown = runs
     assert grown.executor._rec.shape[1] > 100 and grown.current_step == 600
-    assert len(reference.layer_spikes("hough")[0]) > 1000
-    for layer in ("hough", "memory"):
-        for a, b in zip(grown.layer_spikes(layer), reference.layer_spikes(layer)):
-            np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(grown.layer_v("hough"), reference.layer_v("hough"))
-    assert grown.smoothed_angle_deg() == reference.smoothed_angle_deg() is not None
+    assert_same_run(grown, reference)
 
 
 def test_feed_sums_the_wait_of_each_event_to_its_step():
