@@ -16,19 +16,50 @@ from plant.rig import PAPER_EXTRA_MASS_KG
 PARAMS = ControllerParameters()
 
 
-def test_encoder_feedback_matches_the_cpu_loop():
-    """Our host loop (used by the spiking controller) gives the CPU PD exactly run_pd_loop's commands."""
+class CpuPdAsSpikingController:
+    """The CPU PD behind the spiking controller's interface: ``set_input`` computes the command,
+    ``command`` returns it at the next tick, as the spiking PD answers one period later."""
+
+    def __init__(self):
+        self.pd = CpuPD(3000.0, 900.0)
+        self.u = 0.0
+        self.hosts = []
+
+    def set_input(self, error_rad, rate_rad_s):
+        self.u = self.pd.command(error_rad, rate_rad_s)
+
+    def command(self, default=0.0):
+        return self.u
+
+    def add_host_operation(self, host):
+        self.hosts.append(host)
+
+    def run(self, duration_s):
+        for _ in range(int(round(duration_s * 1000))):
+            for host in self.hosts:
+                host()
+
+    def b_count(self):
+        return None, None
+
+    def weights(self):
+        return None, None, None
+
+    def reward_spike_times(self):
+        return None, None
+
+
+def test_both_trials_see_the_same_encoder_feedback():
+    """The spiking trial's host loop, driving the CPU PD, gives exactly run_pd_loop's commands:
+    both controllers of Table I are fed by the one EncoderFeedbackPath, the same way."""
     set_points, segment, lead_in = (20.0, -20.0), 0.4, 0.2
     reference = adaptation.run_cpu_trial(PAPER_EXTRA_MASS_KG, set_points, segment, seed=3, lead_in_s=lead_in)
-    schedule, duration = adaptation._schedule(set_points, segment, lead_in)
-    loop = adaptation.EncoderFeedback(DualCopter(extra_mass_kg=PAPER_EXTRA_MASS_KG), schedule, duration, seed=3)
-    pd = CpuPD(3000.0, 900.0)
-    u = []
-    for _ in range(int(round(duration * 1000))):
-        error, rate = loop.measure()
-        u.append(pd.command(math.radians(error), math.radians(rate)))
-        loop.apply(u[-1])
-    np.testing.assert_array_equal(np.asarray(u), reference.u)   # tolerance: none (same arithmetic)
+    hosted = adaptation.run_snn_trial(PAPER_EXTRA_MASS_KG, set_points, segment, seed=3, lead_in_s=lead_in,
+                                      controller=CpuPdAsSpikingController())
+    np.testing.assert_array_equal(hosted.u, reference.u)   # tolerance: none (same arithmetic)
+    np.testing.assert_array_equal(hosted.roll_deg, reference.roll_deg)
+    # and the set point switches where the schedule says (0° lead-in, then +20°, then −20°)
+    np.testing.assert_array_equal(hosted.set_point_deg[[0, 199, 200, 599, 600, 999]], [0, 0, 20, 20, -20, -20])
 
 
 def test_cpu_pd_with_weight_leaves_about_20_degrees():
@@ -98,6 +129,7 @@ def test_experiment_writes_results_table_and_plots(tmp_path):
 @pytest.mark.parametrize("argv, message", [
     (["--lead-in", "-1"], "lead_in_s"),
     (["--seed", "x"], "invalid int"),
+    (["--protocol", "both"], "--protocol"),
 ])
 def test_command_line_refuses_bad_input(tmp_path, capsys, argv, message):
     code = adaptation.main(["--out", str(tmp_path / "out")] + argv)
@@ -139,3 +171,44 @@ def test_full_experiment_reproduces_the_papers_claims(tmp_path, cython_brian_tar
     # the adaptive SNN keeps its RMSE with the weight within 1.3× of its RMSE without it
     ratio_snn = results["rmse_ratio_with_to_without"]["snn_adaptive"]
     assert all(r < 1.3 for r in ratio_snn.values()), ratio_snn
+
+
+def test_both_commands_give_the_same_table_i(tmp_path, monkeypatch, capsys):
+    """``python -m models.reproduce --only table1`` and ``python -m models.adaptation`` run the same
+    trials through the same code (models.experiments.table1): the same cells, to the last bit, and
+    the paper's numbers from the one copy. Shortened: 0.1 s lead-in, 0.25 s per set point."""
+    from models.experiments import paper_numbers, reproduce, table1
+
+    monkeypatch.setattr(table1, "SEGMENT_S", 0.25)
+    monkeypatch.setattr(table1, "LEAD_IN_S", 0.1)
+    configure_brian()
+    code = reproduce.main(["--only", "table1", "--out", str(tmp_path / "reproduce"), "--workers", "0",
+                           "--no-progress"])
+    assert code == 0
+    ours = json.loads((tmp_path / "reproduce" / "results.json").read_text())["table1"]
+    direct = adaptation.run_experiment(tmp_path / "adaptation")
+    assert direct["protocol"] == "continuous" and direct["segment_s"] == 0.25 and direct["lead_in_s"] == 0.1
+    for (controller, condition), key in reproduce.TABLE1_KEYS.items():
+        assert ours[key] == direct["rmse_deg"][controller][condition]   # tolerance: none
+        assert set(ours[key]) == {"+20", "-20", "+30", "-30", "+40", "-40"}
+    assert ours["table"]["steady_state_error_deg"] == direct["steady_state_error_deg"]
+    assert direct["paper_rmse_deg"] is paper_numbers.PAPER_TABLE_I
+    report = (tmp_path / "reproduce" / "report.md").read_text()
+    cell = direct["rmse_deg"]["cpu_pd"]["with_weight"]["-40"]
+    assert f"{cell:.1f} / 19.7" in report        # ours beside the paper's, CPU PD −40° with 125 g
+
+
+def test_separate_protocol_is_one_fresh_run_per_set_point(tmp_path):
+    """``--protocol separate``: each set point its own run from rest at 0° (no lead-in); each cell
+    equals a run of that set point alone."""
+    results = adaptation.run_experiment(tmp_path, set_points_deg=(20.0, -20.0), segment_s=0.3, protocol="separate")
+    assert results["protocol"] == "separate" and results["lead_in_s"] == 0.0
+    for mass, condition in ((0.0, "no_weight"), (PAPER_EXTRA_MASS_KG, "with_weight")):
+        alone = adaptation.run_cpu_trial(mass, (-20.0,), 0.3)
+        assert results["rmse_deg"]["cpu_pd"][condition]["-20"] == adaptation.segment_rmse(alone, (-20.0,), 0.3)["-20"]
+    # the run to −20° starts from rest at 0°: its error at the start is the whole step
+    traces = np.load(tmp_path / "traces.npz")
+    roll = traces["cpu_pd__no_weight__roll_deg"]
+    assert len(roll) == 600 and abs(roll[300]) < 1e-9 and abs(roll[0]) < 1e-9
+    with pytest.raises(adaptation.AdaptationError, match="protocol"):
+        adaptation.run_experiment(tmp_path, protocol="both")

@@ -5,8 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from models.control.controller_cpu import (CPU_VISION_GAINS, LOIHI_VISION_GAINS, CpuPD, SetPoints, _SlopeEstimator,
-                                   run_pd_loop)
+from models.control.controller_cpu import CPU_VISION_GAINS, LOIHI_VISION_GAINS, CpuPD, SetPoints, run_pd_loop
 from plant.disk import HandTurnsDisk
 from plant.errors import ParameterError
 
@@ -36,10 +35,25 @@ def test_set_points_are_piecewise_constant_with_zero_rate():
         SetPoints([0.0, 0.0], [1.0, 2.0])
 
 
-def test_slope_estimator_is_exact_on_a_ramp():
-    est = _SlopeEstimator(200, 50e-6, 1000)
-    est.extend(3.0 + 1234.5 * 50e-6 * np.arange(500))
-    assert est.slope() == pytest.approx(1234.5, rel=1e-9)
+def test_loop_rate_is_the_slope_of_the_encoder_readings_on_a_ramp():
+    """The loop's rate (EncoderFeedbackPath's least-squares slope) is exact on a ramp: a 'drone'
+    turning at 1234.5 °/s read by an ideal encoder against a set point of 0°."""
+    from models.loop.closed_loop import EncoderFeedbackPath
+
+    class Pose:
+        time_s, roll_deg = 0.0, 3.0
+
+    class Ideal:
+        @staticmethod
+        def read(angle_deg):
+            return angle_deg
+
+    path = EncoderFeedbackPath(Pose(), Ideal(), SetPoints([0.0], [0.0]))
+    t = 50e-6 * np.arange(1, 500)
+    path.observe_plant(t, 3.0 + 1234.5 * t)
+    error, rate = path.read(round(t[-1] * 1e6))
+    assert rate == pytest.approx(-1234.5, rel=1e-9)   # tolerance: rounding of 200 products
+    assert error == pytest.approx(-(3.0 + 1234.5 * t[-1]), abs=1e-12)
 
 
 @pytest.fixture(scope="module")

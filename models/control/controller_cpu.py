@@ -1,5 +1,9 @@
 """The CPU PD controller of the paper and a loop that runs it on the rig with encoder feedback.
 
+The loop, :func:`run_pd_loop`, measures through :class:`models.loop.closed_loop.EncoderFeedbackPath`,
+the encoder feedback of the closed loop, so that every experiment with encoder feedback (Table I
+on either controller, the rig's calibration) sees the same measurement.
+
 ``u = K_P·e + K_D·ė`` with the error ``e`` in radians (set point − roll, or disk − drone), limited to
 the paper's ``u ∈ [−3700, 3700]``; no integral term, no adaptation. The paper's gains: the CPU
 vision loop ``K_P = 3000, K_D = 900`` (angles in (−180°, 180°)) and the Loihi vision loop
@@ -176,34 +180,48 @@ class PDLoopResult:
         return float(np.sqrt(np.mean((self.target_deg[m] - self.roll_deg[m]) ** 2)))
 
 
-class _SlopeEstimator:
-    """Rate of a sampled signal: least-squares slope over the last ``n`` samples (fewer at the start)."""
+class _Still:
+    """A reference that stays at 0° (rate 0): with it an encoder-feedback path returns minus its reading and slope."""
 
-    def __init__(self, n_window, sample_period_s, capacity):
-        self.n = n_window
-        self.dt = sample_period_s
-        self.values = np.empty(capacity)
-        self.count = 0
-        self._weights = {}
+    @staticmethod
+    def angle_deg(t_s):
+        return 0.0
 
-    def _weights_for(self, n):
-        w = self._weights.get(n)
-        if w is None:
-            k = np.arange(n, dtype=float)
-            k -= k.mean()
-            w = self._weights[n] = k / (np.dot(k, k) * self.dt)
-        return w
+    @staticmethod
+    def rate_deg_s(t_s):
+        return 0.0
 
-    def extend(self, samples):
-        m = len(samples)
-        self.values[self.count:self.count + m] = samples
-        self.count += m
 
-    def slope(self):
-        n = min(self.n, self.count)
-        if n < 2:
-            return 0.0
-        return float(np.dot(self._weights_for(n), self.values[self.count - n:self.count]))
+class _Pose:
+    """Time and angle of a body at the start of a run, as an encoder-feedback path reads its first sample."""
+
+    def __init__(self, time_s, angle_deg):
+        self.time_s, self.roll_deg = float(time_s), float(angle_deg)
+
+
+class _MeasuredTarget:
+    """The target as its own encoder reads it (its latest reading and the slope of its readings),
+    from an :class:`models.loop.closed_loop.EncoderFeedbackPath` of the target against :class:`_Still`.
+
+    It is the reference of the drone's feedback path, so that the error is ``measured target −
+    measured roll`` (mod 360°) and its rate ``target slope − roll slope``.
+    """
+
+    def __init__(self, path):
+        self.path = path
+        self._t_us = None
+        self._reading = self._rate = 0.0
+
+    def update(self, t_us):
+        """Read the target's path at ``t_us`` (µs), once per command period."""
+        negative_reading, negative_rate = self.path.read(t_us)
+        self._reading, self._rate = -negative_reading, -(negative_rate or 0.0)
+
+    def angle_deg(self, t_s):
+        return self._reading
+
+    def rate_deg_s(self, t_s):
+        return self._rate
 
 
 def _as_target(target):
@@ -228,10 +246,13 @@ def run_pd_loop(target, duration_s, controller=None, params=None, extra_mass_kg=
     At each command tick ``t_k`` the controller reads the error ``e = target − roll`` and its rate,
     commands ``u = controller.command(e_rad, ė_rad_s)`` and the drone holds ``u`` for one period.
     With ``measurement="encoder"`` the roll is read by the drone's encoder at up to 20 kHz (every
-    sub-step of the plant at the default rate) and its rate is the least-squares slope of the
-    readings over ``rate_window_s``; with ``"true"`` the controller sees the true roll and rate.
-    The target's rate is taken from ``target.rate_deg_s`` (exact, zero for :class:`SetPoints`),
-    or, with ``measure_target=True``, from a second (disk) encoder the same way.
+    sub-step of the plant at the default rate) and the error and its rate are those of the
+    project's one encoder-feedback loop, :class:`models.loop.closed_loop.EncoderFeedbackPath`:
+    ``target − latest reading`` (wrapped to (−180°, 180°]) and the target's rate minus the
+    least-squares slope of the readings over ``rate_window_s``; with ``"true"`` the controller
+    sees the true roll and rate. The target's rate is taken from ``target.rate_deg_s`` (exact,
+    zero for :class:`SetPoints`), or, with ``measure_target=True``, from a second (disk) encoder
+    read the same way (a second :class:`~models.loop.closed_loop.EncoderFeedbackPath`).
 
     Parameters
     ----------
@@ -287,16 +308,16 @@ def run_pd_loop(target, duration_s, controller=None, params=None, extra_mass_kg=
     if drone is None:
         drone = DualCopter(params, extra_mass_kg=extra_mass_kg, roll0_deg=roll0_deg, rate0_deg_s=rate0_deg_s)
 
-    sample_period = stride * params.substep_s
-    n_window = max(2, int(round(rate_window_s / sample_period)))
-    capacity = n_periods * (params.substeps_per_command // stride) + 1
-    roll_slope = _SlopeEstimator(n_window, sample_period, capacity)
-    target_slope = _SlopeEstimator(n_window, sample_period, capacity)
+    from models.loop.closed_loop import EncoderFeedbackPath
+
     t0 = drone.time_s
-    if measurement == "encoder":
-        roll_slope.extend([drone_encoder.read(drone.roll_deg)])
+    measured_target = None
     if measure_target:
-        target_slope.extend([target_encoder.read(target.angle_deg(t0))])
+        measured_target = _MeasuredTarget(EncoderFeedbackPath(_Pose(t0, target.angle_deg(t0)), target_encoder, _Still(),
+                                                              window_s=rate_window_s))
+    feedback = None
+    if measurement == "encoder":
+        feedback = EncoderFeedbackPath(drone, drone_encoder, measured_target or target, window_s=rate_window_s)
 
     out = {k: np.empty(n_periods) for k in ("t", "roll", "roll_m", "tgt", "tgt_m", "err", "derr", "u")}
     deg = math.pi / 180.0
@@ -304,29 +325,31 @@ def run_pd_loop(target, duration_s, controller=None, params=None, extra_mass_kg=
     n_saturated = 0
     for k in range(n_periods):
         t_now = drone.time_s
+        t_us = round(t_now * 1e6)
         roll_true = drone.roll_deg
-        if measurement == "encoder":
-            roll_m = float(roll_slope.values[roll_slope.count - 1])
-            roll_rate_m = roll_slope.slope()
-        else:
-            roll_m, roll_rate_m = roll_true, drone.rate_deg_s
         tgt_true = float(target.angle_deg(t_now))
-        if measure_target:
-            tgt_m = float(target_slope.values[target_slope.count - 1])
-            tgt_rate = target_slope.slope()
+        if measured_target is not None:
+            measured_target.update(t_us)
+        if feedback is not None:  # the error and its rate as EncoderFeedbackPath measures them
+            err, derr = feedback.read(t_us)
+            derr = 0.0 if derr is None else derr
         else:
-            tgt_m, tgt_rate = tgt_true, float(target.rate_deg_s(t_now))
-        err = tgt_m - roll_m
-        derr = tgt_rate - roll_rate_m
+            tgt_m = measured_target.angle_deg(t_now) if measured_target else tgt_true
+            tgt_rate = measured_target.rate_deg_s(t_now) if measured_target else float(target.rate_deg_s(t_now))
+            err, derr = tgt_m - roll_true, tgt_rate - drone.rate_deg_s
         u = controller.command(err * deg, derr * deg)
         n_saturated += (u >= u_hi) or (u <= u_lo)
         t_sub, roll_sub = drone.step(u, period)
-        if measurement == "encoder":
-            roll_slope.extend(drone_encoder.read(roll_sub[stride::stride]))
-        if measure_target:
-            target_slope.extend(target_encoder.read(target.angle_deg(t_sub[stride::stride])))
-        out["t"][k], out["roll"][k], out["roll_m"][k] = t_now, roll_true, roll_m
-        out["tgt"][k], out["tgt_m"][k], out["err"][k], out["derr"][k], out["u"][k] = tgt_true, tgt_m, err, derr, u
+        if feedback is not None:
+            feedback.observe_plant(t_sub[stride::stride], roll_sub[stride::stride])
+        if measured_target is not None:
+            measured_target.path.observe_plant(t_sub[stride::stride], target.angle_deg(t_sub[stride::stride]))
+        out["t"][k], out["roll"][k] = t_now, roll_true
+        out["tgt"][k], out["err"][k], out["derr"][k], out["u"][k] = tgt_true, err, derr, u
+    # what the controller saw: the encoders' readings at the ticks (each a fixed function of the
+    # angle: the readings the paths hold, taken here in one call)
+    out["roll_m"] = drone_encoder.read(out["roll"]) if measurement == "encoder" else out["roll"]
+    out["tgt_m"] = target_encoder.read(out["tgt"]) if measure_target else out["tgt"]
     return PDLoopResult(
         t_s=out["t"], roll_deg=out["roll"], roll_measured_deg=out["roll_m"], target_deg=out["tgt"],
         target_measured_deg=out["tgt_m"], error_deg=out["err"], error_rate_deg_s=out["derr"], u=out["u"],

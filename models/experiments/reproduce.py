@@ -16,8 +16,10 @@ Experiments (``--only`` picks some; all by default):
 ``hand_turns``
     The disk turned by hand-like moves for 10 s, both paths (Fig. 6): ``fig6_hand_turns.png``.
 ``table1``
-    Table I: set points ±20°, ±30°, ±40° held for 10 s with encoder feedback, with and without
-    125 g on one arm, CPU PD and the adaptive spiking PD; RMSE over the whole run.
+    Table I: set points +20°, −20°, +30°, −30°, +40°, −40° held for 10 s each with encoder
+    feedback, with and without 125 g on one arm, CPU PD and the adaptive spiking PD: the protocol,
+    trials and scores of :mod:`models.experiments.table1` (one continuous run per controller and
+    load), the same Table I as ``python -m models.adaptation``.
 ``latency``
     Latencies and update rates of both pipelines, measured in short runs at 800 °/s:
     ``latency.png``; plus the motor plant's command-step delay.
@@ -50,6 +52,8 @@ import numpy as np
 from neurodrone_common.atomic import atomic_write
 from neurodrone_common.cli import ArgumentParser
 
+from models.experiments.paper_numbers import (PAPER_LATENCY, PAPER_TABLE_I, PAPER_TRACKING, TABLE_I_SET_POINTS_DEG,
+                                              set_point_label)
 from models.loop.closed_loop import ClosedLoopConfig, DiskSpec
 from models.loop.starvation import DIAGNOSTIC_KEYS, DIAGNOSTICS_HEADER, diagnostics_cells
 from models.loop.trials import (SweepLockedError, TrialError, closed_loop_spec, folder_lock, result_path, run_sweep,
@@ -83,26 +87,11 @@ TRIAL_S, WINDOW_S = 10.0, 5.0
 #: launched at the same speed (no spin-up, whose transient outlasts a few seconds: with the rig's
 #: 4 s spin-up the CPU path settles only after ~5 s), the last 1.5 s analysed.
 QUICK = {"speed_deg_s": 800.0, "duration_s": 3.0, "spin_up_s": 0.0, "window_s": 1.5}
-#: Table I's set points (°) and extra masses (kg) [paper].
-TABLE1_SET_POINTS_DEG = (20, -20, 30, -30, 40, -40)
-TABLE1_MASSES_KG = (0.0, 0.125)
 #: Latency runs [chosen]: 3 s at 800 °/s after a 1 s spin-up, the second half measured.
 LATENCY_RUN = {"speed_deg_s": 800.0, "duration_s": 3.0, "spin_up_s": 1.0}
 
-#: The paper's numbers (Vitale et al., ICRA 2021) beside which the report puts ours.
-PAPER = {
-    "table1": {  # RMSE (deg), "Accuracy of PD Controllers"
-        ("snn_pd", 0.0): {20: 6.9, -20: 12.3, 30: 8.2, -30: 13.2, 40: 11.4, -40: 13.9},
-        ("pd", 0.0): {20: 6.9, -20: 7.7, 30: 8.5, -30: 9.2, 40: 9.4, -40: 11.5},
-        ("snn_pd", 0.125): {20: 6.9, -20: 9.9, 30: 8.6, -30: 10.8, 40: 8.5, -40: 16.0},
-        ("pd", 0.125): {20: 22.3, -20: 21.9, 30: 19.6, -30: 20.3, 40: 20.6, -40: 19.7},
-    },
-    "tracking": "Fig. 5 gives no numbers: the Loihi path tracks up to 1200 °/s with a lower error "
-                "than the CPU path at high speed and a higher one at low speed",
-    "latency": {"snn_event_to_angle_ms": 0.25, "snn_rate_hz": 20000.0, "cpu_rate_hz": 1000.0,
-                "usb_ms": "< 5", "dma_readout_ms": 0.05, "embedded_cpu_readout_ms": 1.5,
-                "plant_delay_ms": "100-150", "command_period_ms": 1.0},
-}
+#: The paper's numbers beside which the report puts ours (:mod:`models.experiments.paper_numbers`).
+PAPER = {"table1": PAPER_TABLE_I, "tracking": PAPER_TRACKING, "latency": PAPER_LATENCY}
 
 PATHS = ("snn", "cpu")
 PATH_NAMES = {"snn": "spiking (Loihi) vision", "cpu": "CPU vision"}
@@ -329,22 +318,28 @@ def run_hand_turns(ctx):
     return out
 
 
-def _table1_spec(ctx, controller, set_point, mass):
-    config = ClosedLoopConfig(path="encoder", controller=controller,
-                              disk=DiskSpec(kind="set_point", angle_deg=float(set_point)), duration_s=TRIAL_S,
-                              extra_mass_kg=float(mass), seed=ctx.seed)
-    return closed_loop_spec("table1", config, label=f"{controller} {set_point:+d}° {mass * 1000:.0f} g",
-                            engine=ctx.engine)
+#: Table I's controllers and loads under the keys of this command's ``results.json``:
+#: ``"snn_pd/0g"``, ``"pd/125g"`` (those of :mod:`models.experiments.table1` in brackets).
+TABLE1_KEYS = {("snn_adaptive", "no_weight"): "snn_pd/0g", ("cpu_pd", "no_weight"): "pd/0g",
+               ("snn_adaptive", "with_weight"): "snn_pd/125g", ("cpu_pd", "with_weight"): "pd/125g"}
 
 
 def run_table1(ctx):
-    """Table I: set-point RMSE, CPU PD vs the adaptive spiking PD, with and without 125 g."""
-    keys = [(c, m, sp) for m in TABLE1_MASSES_KG for c in ("snn_pd", "pd") for sp in TABLE1_SET_POINTS_DEG]
-    specs = [_table1_spec(ctx, c, sp, m) for c, m, sp in keys]
-    results = ctx.sweep(specs, f"table I ({len(specs)} trials)")
-    out = {}
-    for (c, m, sp), result in zip(keys, results):
-        out.setdefault(f"{c}/{int(round(m * 1000))}g", {})[f"{sp:+d}"] = result["summary"]["set_point_rmse_deg"]
+    """Table I: the trials and scores of :mod:`models.experiments.table1`, as ``python -m models.adaptation``.
+
+    The same protocol (one continuous run per controller and load, 10 s per set point after a
+    lead-in), the same trial function and the same table, run as a resumable sweep; the cells go
+    under :data:`TABLE1_KEYS`, the whole table of :func:`models.experiments.table1.table` beside them.
+    """
+    from models.experiments import table1
+
+    trials = table1.protocol_trials("continuous", seed=ctx.seed, engine=ctx.engine)
+    results = ctx.sweep(table1.trial_specs(trials), f"table I ({len(trials)} trials)")
+    table = table1.table(trials, [r["summary"] for r in results])
+    out = {key: dict(table["rmse_deg"][c][k]) for (c, k), key in TABLE1_KEYS.items()}
+    out["protocol"] = {"name": "continuous", "set_points_deg": list(trials[0]["set_points_deg"]),
+                       "segment_s": trials[0]["segment_s"], "lead_in_s": trials[0]["lead_in_s"]}
+    out["table"] = table
     return out
 
 
@@ -614,16 +609,24 @@ def render_report(results):
         lines += ["", "![Fig. 6](fig6_hand_turns.png)", ""]
     table1 = results.get("table1")
     if table1:
+        from models.experiments.table1 import LEAD_IN_S
+
+        protocol = table1.get("protocol") or {}
+        labels = [set_point_label(sp) for sp in TABLE_I_SET_POINTS_DEG]
         lines += ["## Set points with encoder feedback (Table I)", "",
-                  "RMSE (°) over 10 s from a step at t = 0; ours / the paper's.", "",
-                  "| controller | weight | " + " | ".join(f"{sp:+d}°" for sp in TABLE1_SET_POINTS_DEG) + " |",
-                  "|---|---|" + "---|" * len(TABLE1_SET_POINTS_DEG)]
-        for mass in TABLE1_MASSES_KG:
-            for controller, name in (("snn_pd", "adaptive SNN PD"), ("pd", "CPU PD")):
-                row = table1.get(f"{controller}/{int(round(mass * 1000))}g", {})
-                paper = PAPER["table1"][(controller, mass)]
-                cells = [f"{_fmt(row.get(f'{sp:+d}'), 1)} / {paper[sp]}" for sp in TABLE1_SET_POINTS_DEG]
-                lines.append(f"| {name} | {int(round(mass * 1000))} g | " + " | ".join(cells) + " |")
+                  f"RMSE (°) over the {_fmt(protocol.get('segment_s', 10.0), 0)} s at each set point of one "
+                  f"continuous run per controller and load (after {_fmt(protocol.get('lead_in_s', LEAD_IN_S), 0)} s at 0°, "
+                  "not scored; `models.experiments.table1`, the same as `python -m models.adaptation`); "
+                  "ours / the paper's.", "",
+                  "| controller | weight | " + " | ".join(f"{lab}°" for lab in labels) + " |",
+                  "|---|---|" + "---|" * len(labels)]
+        for condition in ("no_weight", "with_weight"):
+            for controller, name in (("snn_adaptive", "adaptive SNN PD"), ("cpu_pd", "CPU PD")):
+                key = TABLE1_KEYS[(controller, condition)]
+                row = table1.get(key, {})
+                paper = PAPER_TABLE_I[controller][condition]
+                cells = [f"{_fmt(row.get(lab), 1)} / {paper[lab]}" for lab in labels]
+                lines.append(f"| {name} | {key.split('/')[1][:-1]} g | " + " | ".join(cells) + " |")
         lines.append("")
     lat = results.get("latency")
     if lat:
