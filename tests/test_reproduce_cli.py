@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from models.experiments import reproduce
+from models.experiments import reproduce, tracking
 
 ROOT = Path(__file__).resolve().parents[1]
 REAL = all(importlib.util.find_spec(m) is not None for m in
@@ -100,7 +100,7 @@ def tiny_quick_run(tmp_path_factory):
     patch.setitem(reproduce.QUICK, "window_s", 0.1)
     # the CPU path only: the spiking one costs its first compile (a minute, cold), and its
     # coupling is tested in test_closed_loop.py; the slow test below runs both
-    patch.setattr(reproduce, "PATHS", ("cpu",))
+    patch.setattr(tracking, "PATHS", ("cpu",))
     try:
         code = reproduce.main(["--quick", "--out", str(out), "--workers", "0", "--no-progress"])
         trial_files = sorted((out / "trials").rglob("*.json"))

@@ -459,9 +459,9 @@ def verdicts(table):
 
 
 def _row(result, ctx, spec):
-    from models.experiments.reproduce import _tracking_row
+    from models.experiments.tracking import tracking_row
 
-    return _tracking_row(result, ctx, spec)
+    return tracking_row(result, ctx, spec)
 
 
 def run_sensitivity(ctx, mechanisms=MECHANISMS, speeds=None, protocol=None):
@@ -523,7 +523,7 @@ def run_sensitivity(ctx, mechanisms=MECHANISMS, speeds=None, protocol=None):
 def figure_sensitivity(path, study):
     """One figure: RMSE against speed, one panel per mechanism (the baseline and the two combined
     rows in the first), each level a colour, the spiking path solid, the CPU path dashed, lost runs as x."""
-    from models.experiments.reproduce import _pyplot, _save
+    from models.experiments.outputs import pyplot as _pyplot, save_figure as _save
 
     plt = _pyplot()
     names = [BASELINE] + [n for n in study["rows"] if n not in (BASELINE, ALL_DEFAULTS, ALL_ON_NOMINAL)]
@@ -569,7 +569,7 @@ def _mark(value):
 
 def render_sensitivity(study, figure="sensitivity_rmse.png"):
     """The study's section of report.md (also the table of ``docs/sensitivity.md``)."""
-    from models.experiments.reproduce import _fmt
+    from models.experiments.outputs import fmt as _fmt
     from models.loop.starvation import DIAGNOSTICS_HEADER, diagnostics_cells
 
     p = PROTOCOLS[study.get("protocol", "full")]
