@@ -12,6 +12,7 @@ import pytest
 
 from horizon_events import constant_speed, rotating_horizon_events
 from models.experiments import vision_accuracy as va
+from models.experiments import vision_runs
 from models.vision.principal_axis import fit_rate_deg_s, principal_axis_angles
 from plant.angles import wrap_axial, wrap_full
 
@@ -21,7 +22,7 @@ def _ideal_record(speed_deg_s, duration_s, seed):
 
 
 def _fake_snn(speed, lag_us=5000, step_deg=2.0, calls=None):
-    """Stand-in for the spiking network (``va._run_spiking_network``): the true axial angle,
+    """Stand-in for the spiking network (``vision_runs._run_spiking_network``): the true axial angle,
     delayed and quantised to 2° neurons; ``calls`` (a list) collects the (rule, engine) asked for."""
     def run_spiking_network(events, width, height, cleanup_rule, engine):
         if calls is not None:
@@ -80,7 +81,7 @@ def short_sweep():
     rows = []
     for speed in (0.0, 900.0):
         with pytest.MonkeyPatch.context() as patch:
-            patch.setattr(va, "_run_spiking_network", _fake_snn(speed))
+            patch.setattr(vision_runs, "_run_spiking_network", _fake_snn(speed))
             rows.append(va.evaluate_speed(speed, 0.12, ("snn", "cpu"), seed=1, record=_ideal_record))
     return rows
 
@@ -142,7 +143,7 @@ def test_raw_output_is_set_beside_the_cpu_baseline(short_sweep):
 
 def test_command_line_passes_the_cleanup_rule_and_records_it(tmp_path, monkeypatch):
     calls = []
-    monkeypatch.setattr(va, "_run_spiking_network", _fake_snn(900.0, calls=calls))
+    monkeypatch.setattr(vision_runs, "_run_spiking_network", _fake_snn(900.0, calls=calls))
     out = tmp_path / "acc"
     argv = ["--speeds", "900", "--duration", "0.08", "--no-real", "--out", str(out), "--cleanup", "evidence"]
     assert va.main(argv) == 0

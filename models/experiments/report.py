@@ -2,7 +2,8 @@
 
 from models.experiments import tracking as _tracking
 from models.experiments.outputs import fmt, ms, percent
-from models.experiments.paper_numbers import PAPER_LATENCY, PAPER_TABLE_I, PAPER_TRACKING, TABLE_I_SET_POINTS_DEG, set_point_label
+from models.experiments.paper_numbers import (PAPER_LATENCY, PAPER_TABLE_I, PAPER_TRACKING, TABLE_I_SET_POINTS_DEG,
+                                              set_point_label)
 from models.experiments.tracking import PATH_NAMES, QUICK, rig_text
 from models.loop.starvation import DIAGNOSTICS_HEADER, diagnostics_cells
 
