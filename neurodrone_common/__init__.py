@@ -5,7 +5,7 @@ so that each of those may use it, the checker included, which must not import th
 networks it checks.
 """
 
-from neurodrone_common.atomic import atomic_write
+from neurodrone_common.atomic import AtomicFile, atomic_write
 from neurodrone_common.cli import ArgumentParser
 
-__all__ = ["atomic_write", "ArgumentParser"]
+__all__ = ["atomic_write", "AtomicFile", "ArgumentParser"]

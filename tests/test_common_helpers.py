@@ -1,10 +1,17 @@
 """The shared helpers: the atomic writer keeps the old file on an error, the parser's one-line errors."""
 
 import os
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
 
 import pytest
 
-from neurodrone_common import ArgumentParser, atomic_write
+from neurodrone_common import ArgumentParser, AtomicFile, atomic_write
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_atomic_write_writes_text_bytes_and_callables(tmp_path):
@@ -32,6 +39,66 @@ def test_atomic_write_leaves_the_old_file_on_an_error(tmp_path):
     atomic_write(target, "new")
     assert target.read_text() == "new"
     assert target.stat().st_mode & 0o777 == 0o640    # the replaced file's permissions are kept
+
+
+def test_atomic_file_streams_chunks_and_commits_once(tmp_path):
+    target = tmp_path / "rows.csv"
+    target.write_text("old\n")
+    os.chmod(target, 0o640)
+    with AtomicFile(target) as new:
+        with new.open("w") as file:
+            for k in range(3):
+                file.write(f"{k}\n")
+                assert target.read_text() == "old\n"        # untouched until the commit
+        assert new.temporary.parent == tmp_path and new.temporary.name.startswith(".rows.csv.")
+    assert target.read_text() == "0\n1\n2\n" and new.committed
+    assert target.stat().st_mode & 0o777 == 0o640
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rows.csv"]
+    # written through its path by a library of its own, with the target's suffix
+    with AtomicFile(tmp_path / "plot.png", suffix=".png") as new:
+        assert new.temporary.suffix == ".png"
+        new.temporary.write_bytes(b"png")
+    assert (tmp_path / "plot.png").read_bytes() == b"png"
+    with pytest.raises(FileNotFoundError):
+        AtomicFile(tmp_path / "missing" / "x.csv", create_folder=False)
+
+
+def test_atomic_file_keeps_the_old_file_when_the_writing_fails(tmp_path):
+    target = tmp_path / "events.h5"
+    target.write_bytes(b"old")
+    with pytest.raises(KeyboardInterrupt):
+        with AtomicFile(target, suffix=".part") as new:
+            with new.open("wb") as file:
+                file.write(b"half of the new file")
+                raise KeyboardInterrupt
+    assert target.read_bytes() == b"old" and new.aborted and not new.temporary.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["events.h5"]
+
+
+def test_a_crash_in_the_middle_of_a_streamed_write_leaves_the_old_file_intact(tmp_path):
+    """A process killed (SIGKILL: no clean-up runs) after half of its chunks: the target still
+    holds the whole old file; only the temporary file beside it is left over."""
+    target = tmp_path / "angles.csv"
+    target.write_text("t_us,angle_deg\nold rows\n")
+    script = textwrap.dedent(f"""
+        import os, signal, sys
+        from neurodrone_common.atomic import AtomicFile
+        new = AtomicFile({str(target)!r})
+        file = new.open("w")
+        for k in range(1000):
+            file.write(f"{{k}},1.0\\n")
+            if k == 500:
+                file.flush()
+                print("half", flush=True)
+                os.kill(os.getpid(), signal.SIGKILL)
+    """)
+    done = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == -signal.SIGKILL and done.stdout.strip() == "half", done.stderr
+    assert target.read_text() == "t_us,angle_deg\nold rows\n"
+    leftovers = [p for p in tmp_path.iterdir() if p != target]
+    assert len(leftovers) == 1 and leftovers[0].name.startswith(".angles.csv.")
+    assert leftovers[0].read_text().startswith("0,1.0\n")       # the half-written data never reached the target
 
 
 def test_parser_error_is_one_line_and_exit_code_2(capsys):

@@ -102,7 +102,9 @@ def test_a_failed_write_keeps_the_old_csv(recording, tmp_path, monkeypatch):
     def failing_replace(source, target):
         raise OSError("disk full")
 
-    monkeypatch.setattr(hough.os, "replace", failing_replace)
+    import neurodrone_common.atomic
+
+    monkeypatch.setattr(neurodrone_common.atomic.os, "replace", failing_replace)  # the one rename of the writers
     assert hough.main([str(recording[0]), "--estimator", "cpu", "--out", str(out)]) == 2
     assert out.read_text() == "t_us,angle_deg\n1000,1.0\n"
     assert [p.name for p in tmp_path.iterdir()] == ["angles.csv"]  # no temporary file left behind

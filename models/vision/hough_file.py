@@ -15,19 +15,19 @@ line's direction), for ``snn`` the line's axial angle in [−90°, 90°) after t
 (:class:`models.vision.hough_snn.HoughParameters` ``cleanup_rule``); the network runs on the compiled
 kernel (:mod:`models.engine.fast_vision`, the same spikes) unless ``--engine brian2`` asks for Brian2's runtime.
 Updates without an estimate (before the first line is seen) hold
-``nan``. The CSV and the plot are written to a temporary file and renamed, so a crash or
+``nan``. The CSV and the plot are written to a temporary file and renamed
+(:class:`neurodrone_common.atomic.AtomicFile`), so a crash or
 ``Ctrl-C`` never leaves half a file (nor replaces an older one). Bad files or options give one
 line ``error: ...`` on stderr and exit code 2; ``Ctrl-C`` exits with code 130.
 """
 
 import argparse
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from neurodrone_common.atomic import AtomicFile
 from neurodrone_common.cli import ArgumentParser
 
 from plant.errors import EventFileError
@@ -167,19 +167,17 @@ def estimate_stream(open_chunks, width, height, estimator, cleanup="ruler", rate
     yield np.asarray(t_us, np.int64), np.asarray(angle_deg, float)
 
 
-def _atomic_target(path):
-    """A temporary file beside ``path`` (same folder, same suffix) to be renamed onto it."""
+def _atomic_target(path, suffix=".tmp"):
+    """The :class:`neurodrone_common.atomic.AtomicFile` of ``path``, whose folder must exist."""
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise UsageError(f"{path}: folder {folder} does not exist")
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=folder)
-    os.close(handle)
-    return Path(temporary)
+    return AtomicFile(path, suffix=suffix, create_folder=False)
 
 
 def write_angles_csv(path, t_us, angle_deg):
-    """Write ``t_us,angle_deg`` rows atomically (a temporary file, then :func:`os.replace`).
+    """Write ``t_us,angle_deg`` rows atomically (:class:`neurodrone_common.atomic.AtomicFile`).
 
     Parameters
     ----------
@@ -203,8 +201,8 @@ class AnglesCsvWriter:
 
     def __init__(self, path):
         self.path = Path(path)
-        self._temporary = _atomic_target(path)
-        self._file = open(self._temporary, "w", newline="")
+        self._target = _atomic_target(path)
+        self._file = self._target.open("w", newline="")
         self._file.write("t_us,angle_deg\n")
         self.n_rows = 0
         self.n_estimates = 0
@@ -218,21 +216,21 @@ class AnglesCsvWriter:
         self.n_estimates += int(np.count_nonzero(np.isfinite(angle_deg)))
 
     def commit(self):
-        """Close the file and rename it onto the target."""
-        self._file.close()
-        os.replace(self._temporary, self.path)
+        """Close the file and rename it onto the target (:meth:`neurodrone_common.atomic.AtomicFile.commit`)."""
+        self._target.commit()
+
+    def abort(self):
+        """Drop the temporary file; an older CSV is left as it was."""
+        self._target.abort()
 
     def __enter__(self):
         return self
 
     def __exit__(self, kind, value, traceback):
-        try:
-            if kind is None:
-                self.commit()
-        finally:
-            self._file.close()
-            if self._temporary.exists():
-                self._temporary.unlink()
+        if kind is None:
+            self.commit()
+        else:
+            self.abort()
         return False
 
 
@@ -266,14 +264,11 @@ def plot_angles(path, t_us, angle_deg, estimator, truth_t_us=None, truth_deg=Non
     ax.set_title(title or "")
     ax.legend(loc="upper right", markerscale=4)
     fig.tight_layout()
-    temporary = _atomic_target(path)
     try:
-        fig.savefig(temporary, dpi=110)
-        os.replace(temporary, path)
+        with _atomic_target(path, suffix=Path(path).suffix) as target:
+            fig.savefig(target.temporary, dpi=110)
     finally:
         plt.close(fig)
-        if temporary.exists():
-            temporary.unlink()
 
 
 def _positive_int(text):

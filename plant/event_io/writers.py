@@ -2,16 +2,15 @@
 
 The writer checks every chunk (sensor bounds, time order across chunks) and hands it to the
 format's writer (:mod:`plant.event_io.npz`, :mod:`plant.event_io.hdf5`,
-:mod:`plant.event_io.aedat4`), which writes into a temporary file beside the target; the file is
-renamed onto the target (:func:`os.replace`) only when the writer is closed without an error, so
+:mod:`plant.event_io.aedat4`), which writes into a temporary file beside the target
+(:class:`neurodrone_common.atomic.AtomicFile`); the file is renamed onto the target only when the
+writer is closed without an error, so
 an error, a full disk or ``Ctrl-C`` never leaves a partial file nor destroys an existing one.
 """
 
-import os
-import tempfile
 from pathlib import Path
 
-from neurodrone_common.atomic import atomic_write, permissions_for
+from neurodrone_common.atomic import AtomicFile, atomic_write
 from plant.errors import EventFileError
 from plant.event_io import aedat4, hdf5, npz
 from plant.event_io.checks import (TimeOrder, angles_from_arrays, check_size_argument, columns_of,
@@ -62,9 +61,8 @@ class EventWriter:
         folder = path.parent if str(path.parent) else Path(".")
         if not folder.is_dir():
             raise EventFileError(path, f"cannot write: the folder {str(folder)!r} does not exist")
-        descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=folder)
-        os.close(descriptor)
-        self._temporary = Path(temporary)
+        self._target = AtomicFile(path, suffix=".part", create_folder=False)
+        self._temporary = self._target.temporary
         try:
             self._format = FORMAT_WRITERS[suffix](self._temporary, self.width, self.height)
         except BaseException as error:
@@ -98,10 +96,7 @@ class EventWriter:
             return
         try:
             self._format.finish(self.angle_t_us, self.angle_deg)
-            with open(self._temporary, "rb+") as handle:
-                os.fsync(handle.fileno())
-            os.chmod(self._temporary, permissions_for(self.path))
-            os.replace(self._temporary, self.path)
+            self._target.commit()
             self.closed = True
         except BaseException as error:
             self.abort()
@@ -119,15 +114,9 @@ class EventWriter:
             self._remove_temporary()
 
     def _remove_temporary(self):
-        try:
-            os.unlink(self._temporary)
-        except FileNotFoundError:
-            pass
+        self._target.abort()
         for leftover in getattr(getattr(self, "_format", None), "side_files", ()):
-            try:
-                os.unlink(leftover)
-            except FileNotFoundError:
-                pass
+            Path(leftover).unlink(missing_ok=True)
 
     def __enter__(self):
         return self
