@@ -264,7 +264,7 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=0, help="seed of the drone's encoder (default 0)")
     parser.add_argument("--lead-in", type=float, default=None, metavar="S",
                         help=f"time at 0° before the first set point, not scored (default {LEAD_IN_S:g} s, "
-                             f"{QUICK_LEAD_IN_S:g} s with --quick; 0: none)")
+                             f"{QUICK_LEAD_IN_S:g} s with --quick, none with --protocol separate; 0: none)")
     parser.add_argument("--engine", choices=ENGINES, default="fast",
                         help="engine of the spiking controller: the compiled kernel (default, the same spikes and "
                              "weights) or Brian2's runtime")
