@@ -357,6 +357,9 @@ def run_trace(params):
     if params["controller"] == "cpu_pd":
         return run_cpu_trial(*args)
     if params["controller"] == "snn_adaptive":
+        from models.brian_setup import configure_brian
+
+        configure_brian()  # in a sweep's worker too (either engine builds Brian2's description)
         return run_snn_trial(*args, engine=params.get("engine", "fast"))
     raise AdaptationError(f"table1.trial.controller: must be one of {', '.join(CONTROLLERS)} "
                           f"(got {params['controller']!r})")
