@@ -16,7 +16,7 @@ __all__ = ["goals", "raw_against_cpu", "real_goals", "format_number", "markdown_
 
 
 def goals(rows):
-    """The issue's goals, checked on the sweep: list of (text, passed or None if not measured)."""
+    """The project's vision-accuracy goals, checked on the sweep: list of (text, passed or None if not measured)."""
     by_speed = {row["speed_deg_s"]: row["estimators"] for row in rows}
     checks = []
     for speed in (300.0, 600.0, 900.0, 1200.0):
