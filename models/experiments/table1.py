@@ -17,7 +17,11 @@ reading:
   relative to the set point, showing the limitation of a simple single-value adaptive term";
   one learnt value limits the controller only when it has to serve several set points in turn;
 * the figure of these experiments shows "two trial runs", each at "different target roll angles";
-* "The RMSEs were obtained by averaging over runs of 10 seconds each": the 10 s at each set point.
+* "The RMSEs were obtained by averaging over runs of 10 seconds each": the 10 s at each set point;
+* Table I's CPU row without the weight rises at every column (6.9, 7.7, 8.5, 9.2, 9.4, 11.5), as
+  the steps of one trajectory grow (20°, 40°, 50°, …); runs from 0° give about equal cells for +x
+  and −x without the weight (ours with ``"separate"``: 4.0, 4.0, 6.0, 6.0, 7.9, 7.9; continuous:
+  4.0, 7.9, 9.9, 11.9, 13.9, 16.1).
 
 The other reading, each set point its own 10 s run from rest at 0° with fresh weights (Table I's
 "Step" columns), is the protocol ``"separate"`` (``python -m models.adaptation --protocol
