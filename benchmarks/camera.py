@@ -17,7 +17,7 @@ The closed loop's calling pattern is measured too: 1 ms calls of 21 samples (the
 plant's 50 µs sub-steps) while the drone follows the disk, so that the horizon moves slowly
 relative to the camera (:func:`tracking_trajectory`); goal: the camera's share of the closed
 loop at most 0.03 s per simulated second. The same pattern on a misaligned rig (the camera for a
-horizon off the image centre, :mod:`plant._camera_line_kernel`) is measured beside it, with its
+horizon off the image centre, :mod:`plant.camera.kernel_line`) is measured beside it, with its
 ratio to the coaxial camera.
 
 Run: ``python -m benchmarks.camera [--quick]``.

@@ -1,12 +1,12 @@
 """Where the horizon lies in the image of a rig whose axes are not collinear: the pinhole model.
 
-The ideal rig (:mod:`plant.scene`) has the disk's axis, the roll axis and the optical axis on one
+The ideal rig (:mod:`plant.camera.scene`) has the disk's axis, the roll axis and the optical axis on one
 line, so the horizon crosses the image centre at the angle ``disk − roll``. A real rig is
 assembled by hand: the disk's axis is offset and tilted from the roll axis, the camera's optical
 centre is off the roll axis and its optical axis tilted. This module projects the disk's horizon
 through an ideal pinhole camera and returns the line the camera sees, ``(θ, r)``: full angle
 (deg, :mod:`plant.angles`) and signed offset from the image centre (px, towards the dark side,
-:meth:`plant.scene.DiskScene.signed_distance`).
+:meth:`plant.camera.scene.DiskScene.signed_distance`).
 
 Frames (right-handed, metres)
 -----------------------------

@@ -9,7 +9,7 @@ from plant.angles import wrap_full
 from plant.camera import CameraParameters, EventCamera, main, record_spinning_disk, spinning_disk_angle_deg
 from plant.errors import ParameterError
 from plant.events import EVENT_DTYPE
-from plant.scene import DiskScene
+from plant.camera.scene import DiskScene
 
 
 def run_in_calls(camera, t_us, angle_deg, boundaries):

@@ -1,6 +1,6 @@
 """The camera's compiled kernels against plain reference implementations.
 
-The kernels (:mod:`plant._camera_kernel`) are written for speed: a counting sort on the µs tick,
+The kernels (:mod:`plant.camera`'s ``kernel_*``, ``ordering``, ``bands``, ``readout``) are written for speed: a counting sort on the µs tick,
 hand-written binary searches, a one-pass merge of signal and noise through the read-out bus, and
 event buffers grown once per segment. Each is checked here against the obvious NumPy or Python
 formulation; all comparisons are exact (the same floating-point operations, or integers).
@@ -11,7 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from plant import _camera_kernel as kernel
+from plant.camera import bands, kernel_one_pass, kernel_segments, ordering, readout, step
+from plant.camera import pixel as camera_pixel
 from plant.camera import CameraParameters, EventCamera, spinning_disk_angle_deg
 from plant.events import EVENT_DTYPE
 
@@ -45,7 +46,7 @@ def test_sort_by_tick_is_numpys_stable_sort_on_the_tick(case):
     expected_pixel[lo:hi] = pixel[order]
     expected_p = polarity.copy()
     expected_p[lo:hi] = polarity[order]
-    kernel.sort_by_tick(padded_t, pixel, polarity, lo, hi)
+    ordering.sort_by_tick(padded_t, pixel, polarity, lo, hi)
     assert np.array_equal(padded_t, expected_t)
     assert np.array_equal(pixel, expected_pixel)
     assert np.array_equal(polarity, expected_p)
@@ -56,8 +57,8 @@ def test_binary_searches_are_numpys_searchsorted():
     a = np.sort(np.round(rng.random(200) * 50.0, 1))   # many repeated values
     for value in list(a[::7]) + [-1.0, 0.0, 25.05, 50.0, 60.0]:
         for lo, hi in ((0, 200), (13, 150), (40, 40)):
-            assert kernel._search_left(a, lo, hi, value) == lo + np.searchsorted(a[lo:hi], value, side="left")
-            assert kernel._search_right(a, lo, hi, value) == lo + np.searchsorted(a[lo:hi], value, side="right")
+            assert bands.search_left(a, lo, hi, value) == lo + np.searchsorted(a[lo:hi], value, side="left")
+            assert bands.search_right(a, lo, hi, value) == lo + np.searchsorted(a[lo:hi], value, side="right")
 
 
 def reference_finish(signal, noise, t_start, t_end, queue, bus_last, bus_interval):
@@ -84,15 +85,15 @@ def test_finish_serialises_like_the_plain_bus(bus_interval):
     rng = np.random.default_rng(13)
     t_start, t_end = 2000.0, 3000.0
     signal_t = np.sort(np.floor(t_start + rng.random(600) * 1000.0)) + rng.random(600) * 0.999
-    signal = [(float(t), int(kernel.pixel_code(rng.integers(240), rng.integers(180))), int(rng.integers(2)))
+    signal = [(float(t), int(readout.pixel_code(rng.integers(240), rng.integers(180))), int(rng.integers(2)))
               for t in signal_t]
     signal.sort(key=lambda event: math.floor(event[0]))      # ordered by tick, not within a tick
     noise_t = np.sort(1500.0 + rng.random(80) * 2000.0)      # extends beyond the call on both sides
     noise_t[10] = noise_t[11] = math.floor(noise_t[12]) + 0.25   # noise sharing a tick
     noise_t.sort()
-    noise = [(float(t), int(kernel.pixel_code(rng.integers(240), rng.integers(180))), int(rng.integers(2)))
+    noise = [(float(t), int(readout.pixel_code(rng.integers(240), rng.integers(180))), int(rng.integers(2)))
              for t in noise_t]
-    queue = [(1999.5 + 0.4 * k, int(kernel.pixel_code(k, 3)), k % 2) for k in range(5)] if bus_interval else []
+    queue = [(1999.5 + 0.4 * k, int(readout.pixel_code(k, 3)), k % 2) for k in range(5)] if bus_interval else []
     bus_last = queue[-1][0] if queue else -math.inf
 
     expected_out, expected_queue, expected_last = reference_finish(signal, noise, t_start, t_end, queue,
@@ -105,7 +106,7 @@ def test_finish_serialises_like_the_plain_bus(bus_interval):
     spare = 50   # the signal buffers are longer than their events
     s_t, s_code, s_p = (np.concatenate((a, np.zeros(spare, a.dtype))) for a in (s_t, s_code, s_p))
     out = np.zeros(len(signal) + len(noise) + len(queue), dtype=EVENT_DTYPE)
-    n_out, new_q_t, new_q_code, new_q_p, last = kernel.finish(
+    n_out, new_q_t, new_q_code, new_q_p, last = readout.finish(
         s_t, s_code, s_p, len(signal), n_t, n_code, n_p, t_start, q_t, q_code, q_p, bus_last, bus_interval,
         t_end, out)
 
@@ -130,14 +131,14 @@ def test_grown_event_buffers_give_the_same_events():
     cramped_by_segment._buffer_t = np.empty(1)
     cramped_by_segment._buffer_pixel = np.empty(1, np.int64)
     cramped_by_segment._buffer_p = np.empty(1, np.int8)
-    capacity = kernel.STEP_FLOATS.index("buffer_capacity")
+    capacity = step.STEP_FLOATS.index("buffer_capacity")
     expected, got, got_by_segment = [], [], []
     for k in range(0, 1000, 200):
         expected.append(roomy.events_until(t_us[k:k + 201], angle[k:k + 201]))
         cramped._floats[capacity] = 1.0
         got.append(cramped.events_until(t_us[k:k + 201], angle[k:k + 201]))
         got_by_segment.append(cramped_by_segment.events_until(t_us[k:k + 201], angle[k:k + 201]))
-    assert cramped._floats[kernel.STEP_FLOATS.index("by_segment")] == 0.0
+    assert cramped._floats[step.STEP_FLOATS.index("by_segment")] == 0.0
     expected = np.concatenate(expected)
     assert len(expected) > 100_000
     assert np.array_equal(np.concatenate(got), expected)
@@ -147,8 +148,8 @@ def test_grown_event_buffers_give_the_same_events():
 def test_the_state_rows_start_cache_lines_and_hold_the_model():
     camera = EventCamera(CameraParameters(width=40, height=30), seed=3)
     state = camera._state
-    assert state.shape == (40 * 30, len(kernel.STATE_COLUMNS)) and state.ctypes.data % 64 == 0
-    columns = {name: state[:, k] for k, name in enumerate(kernel.STATE_COLUMNS)}
+    assert state.shape == (40 * 30, len(kernel_segments.STATE_COLUMNS)) and state.ctypes.data % 64 == 0
+    columns = {name: state[:, k] for k, name in enumerate(kernel_segments.STATE_COLUMNS)}
     image = camera._band_pixels
     # The threshold gains are the per-pixel thresholds, in band order.
     assert np.array_equal(columns["gain_on"], np.exp(camera.threshold_on.ravel()[image]))
@@ -236,7 +237,7 @@ def test_order_events_is_a_stable_sort_on_segment_tick_and_key():
         gen = rng.permutation(n)
         t, code[:n] = t[gen], code[:n][gen]
         expected = np.lexsort((code[:n, 2], np.floor(t), code[:n, 1]))
-        assert np.array_equal(kernel._order_events(np.r_[t, np.zeros(5)], code, n, n_seg), expected)
+        assert np.array_equal(ordering.order_events(np.r_[t, np.zeros(5)], code, n, n_seg), expected)
 
 
 def test_safe_intervals_keep_the_intensity_between_the_levels_and_are_tight():
@@ -254,23 +255,23 @@ def test_safe_intervals_keep_the_intensity_between_the_levels_and_are_tight():
             phi = theta + rng.integers(-2, 3) * math.pi + math.asin(offset)
         psi = phi - theta
         s = rho * math.sin(psi)
-        intensity = kernel._intensity_of_distance(s, width, dark, bright)
+        intensity = camera_pixel.intensity_of_distance(s, width, dark, bright)
         # a reference one or two thresholds from the present intensity, as after events
         ref = intensity * math.exp(rng.choice([-1, 0, 1]) * 0.2 + rng.uniform(-0.19, 0.19))
         level_on, level_off = ref * math.exp(0.2), ref * math.exp(-0.2)
-        down, up = kernel._safe_reach(s, psi, rho, level_on, level_off, width, bright, 1.0 / (bright - dark))
+        down, up = kernel_one_pass._safe_reach(s, psi, rho, level_on, level_off, width, bright, 1.0 / (bright - dark))
         if down < 0.0:   # empty: only when the pixel is at (within 1e-6 of) a level or beyond
             assert not level_off * (1 + 1e-6) < intensity < level_on * (1 - 1e-6), trial
             continue
         thetas = theta + np.linspace(-min(down, 1.0), min(up, 1.0), 20001)
-        values = np.array([kernel._intensity_of_distance(rho * math.sin(phi - x), width, dark, bright)
+        values = np.array([camera_pixel.intensity_of_distance(rho * math.sin(phi - x), width, dark, bright)
                            for x in thetas])
         assert np.all((values > level_off) & (values < level_on)), trial
         # Tight where it matters (on the edge): at least 90 % of the true reach up (sampled), or
         # the bound's cap of 1/ρ (the horizon moves far less than that per 1 ms call).
         if 1.0 < rho and abs(s) < 0.5 and up < 0.99 / rho:
             beyond = theta + up + np.linspace(0.0, up + 1.0 / rho, 20001)
-            outside = np.array([not level_off < kernel._intensity_of_distance(rho * math.sin(phi - x), width, dark,
+            outside = np.array([not level_off < camera_pixel.intensity_of_distance(rho * math.sin(phi - x), width, dark,
                                                                               bright) < level_on for x in beyond])
             if outside.any():
                 true_reach = beyond[np.argmax(outside)] - theta
@@ -289,8 +290,8 @@ def test_noise_events_are_the_numpy_formulation():
         arrival = 7 * 10_000 + uniform * 10_000
         polarity = np.concatenate((np.ones(n_leak, dtype=np.int8), shot.astype(np.int8)))
         order = np.argsort(arrival, kind="stable")
-        code = kernel.pixel_code(pixel % 240, pixel // 240)
-        got = kernel.noise_events(pixel, uniform, shot, n_leak, 240, 70_000.0, 10_000.0)
+        code = readout.pixel_code(pixel % 240, pixel // 240)
+        got = readout.noise_events(pixel, uniform, shot, n_leak, 240, 70_000.0, 10_000.0)
         for a, b in zip(got, (arrival[order], code[order], polarity[order])):
             assert np.array_equal(a, b)
 
@@ -312,7 +313,7 @@ def test_switching_between_the_kernels_gives_the_segment_by_segment_events(rule)
     camera = EventCamera(params, seed=12)
     by_segment = EventCamera(params, seed=12)
     by_segment._one_pass = False
-    mode = kernel.STEP_FLOATS.index("by_segment")
+    mode = step.STEP_FLOATS.index("by_segment")
     modes, got, expected = [], [], []
     for t, a in calls:
         got.append(camera.events_until(t, a))

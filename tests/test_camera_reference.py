@@ -25,7 +25,7 @@ def brute_force_events(scene, xs, ys, threshold_on, threshold_off, refractory_us
 
     Parameters
     ----------
-    scene : plant.scene.DiskScene
+    scene : plant.camera.scene.DiskScene
     xs, ys : numpy.ndarray
         Pixel columns and rows.
     threshold_on, threshold_off : numpy.ndarray

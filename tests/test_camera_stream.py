@@ -4,7 +4,7 @@ leaves no file."""
 import numpy as np
 import pytest
 
-from plant import camera
+from plant.camera import recording as camera
 from plant.event_io import read_events
 
 

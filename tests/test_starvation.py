@@ -10,7 +10,7 @@ from models.loop.closed_loop import ClosedLoopConfig, DiskSpec, run_closed_loop
 from models.loop.starvation import (EventStepCounter, count_events_per_step, evidence_age_ms, hough_activity_from_rates,
                                starvation_summary)
 from plant.events import make_events
-from plant.scene import DiskScene
+from plant.camera.scene import DiskScene
 
 CENTRE = DiskScene().centre_xy  # (119.5, 89.5)
 

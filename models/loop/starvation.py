@@ -6,7 +6,7 @@ Four diagnostics per trial, over the trial's analysis window (the window of its 
     Percentiles 10/50/90 of the camera's events per 50 µs step of the spiking network (an event at
     ``t`` µs belongs to step ``ceil(t / 50)``, the step it enters the chip), of all events and of
     those on the horizon: pixel centre within :data:`ON_HORIZON_PX` of the true seen horizon at the
-    event's time (the line of :mod:`plant.scene` through the image centre, or, for a camera on a
+    event's time (the line of :mod:`plant.camera.scene` through the image centre, or, for a camera on a
     misaligned or vibrating rig (:class:`plant.disturbances.CameraOnMisalignedRig`), the general line
     ``(θ, r)`` its pinhole sees; angle and offset interpolated linearly between the plant's sub-step
     samples). The same events reach both paths, so the
@@ -84,7 +84,7 @@ def count_events_per_step(events, sample_t, sample_seen_deg, sample_offset_px, g
     sample_t, sample_seen_deg, sample_offset_px : numpy.ndarray
         The true seen horizon at increasing times (µs, float64): its angle θ (°, continuous) and its
         signed offset ``r`` from the image centre (px, along the normal ``(−sin θ, cos θ)``, as
-        :meth:`plant.scene.HorizonScene.signed_distance` has it; zeros for a line through the
+        :meth:`plant.camera.scene.DiskScene.signed_distance` has it; zeros for a line through the
         centre), linear in between; events outside the samples take the nearest end.
     geometry : numpy.ndarray
         float64 ``[cx, cy, max_distance_px, step_us, first_step]``: the image centre (px), where

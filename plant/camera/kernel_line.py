@@ -1,17 +1,17 @@
 """Compiled inner loop of the event camera for a horizon that need not cross the image centre.
 
-:mod:`plant._camera_kernel` handles the coaxial rig, whose horizon always crosses the image
+:mod:`plant.camera.kernel_segments` and :mod:`plant.camera.kernel_one_pass` handle the coaxial rig, whose horizon always crosses the image
 centre: there a pixel's intensity is a function of ``ρ sin(φ − θ)`` and each threshold crossing
 has a closed-form time. A rig whose axes are not collinear (or whose camera shakes) sees the
 horizon as a general line: the pixel at ``(u, v)`` (screen coordinates about the image centre,
-:mod:`plant.scene`) has the signed distance
+:mod:`plant.camera.scene`) has the signed distance
 
     s(t) = −u sin θ(t) + v cos θ(t) − r(t) = ρ sin(φ − θ(t)) − r(t)
 
 from the line of full angle θ at the offset r (px, positive towards the dark side's normal
 ``(−sin θ, cos θ)``). Between two trajectory samples both θ and r are linear in time.
 
-The pixel model is the same, rule for rule, as :func:`plant._camera_kernel.advance` (the drop
+The pixel model is the same, rule for rule, as :func:`plant.camera.kernel_segments.advance` (the drop
 and defer rules, the backlog at a piece's start, an event at ``max(crossing, ready)``), on pieces
 of the segments where ``s`` is monotone: the segment is cut where ``ds/dt = −ρ θ' cos(φ − θ) − r'``
 vanishes (``cos(φ − θ) = −r'/(ρ θ')``, in closed form); on each piece the intensity is monotone and
@@ -22,17 +22,19 @@ be used; one root finder for both keeps this kernel one code path.)
 Which pixels are visited: those whose signed distance can reach the edge's ramp during the
 call, ``|s(t0)| − (ρ max|θ − θ0| + max|r − r0|) ≤ w/2`` (since ``|∂s/∂θ| ≤ ρ``), and those with a
 deferred event due. The events are put in µs-tick order with
-:func:`plant._camera_kernel.sort_by_tick` (ties in pixel order) and then go through the same
-read-out bus with the noise (:func:`plant._camera_kernel.finish`).
+:func:`plant.camera.ordering.sort_by_tick` (ties in pixel order) and then go through the same
+read-out bus with the noise (:func:`plant.camera.readout.finish`).
 """
 
 import math
 
 import numpy as np
 
-from plant._camera_kernel import sort_by_tick
-from plant._camera_pixel import line_crossing, line_distance, njit, piece_event
-from plant._camera_pixel import intensity_of_distance as line_intensity
+from numba import njit
+
+from plant.camera.ordering import sort_by_tick
+from plant.camera.pixel import line_crossing, line_distance, piece_event
+from plant.camera.pixel import intensity_of_distance as line_intensity
 
 __all__ = ["advance_line", "line_intensity"]
 
@@ -57,7 +59,7 @@ def advance_line(seg_t, seg_theta, seg_r, rho, phi, u, v, codes, ref, ready, gai
     pending : bool array
         Pixels with a deferred event due (updated in place).
     refractory, drop, ramp_width, dark, bright, events_bound
-        As :func:`plant._camera_kernel.advance` (``events_bound``: the most events of one pixel
+        As :func:`plant.camera.kernel_segments.advance` (``events_bound``: the most events of one pixel
         in one segment).
     out_t, out_pixel, out_p
         Output buffers (replaced by larger ones when too small).

@@ -1,13 +1,33 @@
 """The event camera's per-pixel arithmetic, written once for every kernel.
 
-One pixel (all times in µs, intensities relative; the model is described in
-:mod:`plant._camera_kernel`) is walked over pieces of time on which its intensity is either
-constant or monotone: :func:`piece_event` gives its events on one piece, one at a time. What
-differs between the kernels is only *when* a monotone intensity reaches a level: in closed form
-for a horizon through the image centre (:func:`polar_crossing`, whose segments are cut into
-pieces by :func:`segment_turns` and :func:`next_piece`), by a bracketing root search for a
-general line (:func:`line_crossing`). Each kernel passes its crossing function and that
-function's numbers (a tuple) to :func:`piece_event`.
+Model of one pixel (all times in µs, intensities relative; see :mod:`plant.camera`)
+------------------------------------------------------------------------------------
+The pixel keeps a reference intensity ``ref`` (its memorised log intensity is ``log ref``) and
+the earliest time ``ready`` at which it may fire again. It fires an ON event at the first time
+``t >= ready`` with ``I(t) >= ref·gain_on`` (``gain_on = exp(C_on)``) and an OFF event at the
+first ``t >= ready`` with ``I(t) <= ref·gain_off`` (``gain_off = exp(−C_off)``); an event
+multiplies ``ref`` by that gain (moves the log reference by one threshold) and sets
+``ready = t + refractory``. A crossing that falls inside the refractory period is, by the
+*drop* rule (ESIM's), lost: the reference still moves by the threshold, nothing is emitted, so
+the intensity never stays beyond a threshold for longer than an instant. By the *defer* rule
+(v2e's) it is deferred to the period's end, and fires then if the intensity is still beyond the
+threshold (the reference moves only with emitted events).
+
+Between two trajectory samples the horizon angle is linear in time, so for a horizon through the
+image centre ``ψ = φ − θ`` is linear in time and ``I`` is a function of ``ρ sin ψ``
+(:mod:`plant.camera.scene`). Each segment is cut where ``sin ψ`` turns (ψ = π/2 + kπ); on each
+piece ``I`` is monotone and a threshold crossing is found in closed form with ``asin``: crossing
+times are exact, not interpolated between samples.
+
+The helpers
+-----------
+A pixel is walked over pieces of time on which its intensity is either constant or monotone:
+:func:`piece_event` gives its events on one piece, one at a time. What differs between the
+kernels is only *when* a monotone intensity reaches a level: in closed form for a horizon through
+the image centre (:func:`polar_crossing`, whose segments are cut into pieces by
+:func:`segment_turns` and :func:`next_piece`), by a bracketing root search for a general line
+(:func:`line_crossing`). Each kernel passes its crossing function and that function's numbers (a
+tuple) to :func:`piece_event`.
 
 Every helper is compiled with ``inline="always"`` (Numba inlines it into the kernel before
 typing) and takes and returns only numbers: Numba counts references to every array passed to a
@@ -18,21 +38,9 @@ each event into its own buffers.
 
 import math
 
-try:  # Numba is optional: the same code runs uncompiled without it.
-    from numba import njit
+from numba import njit
 
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - exercised only where numba is absent
-    HAVE_NUMBA = False
-
-    def njit(*args, **kwargs):
-        """Stand-in for :func:`numba.njit`: return the function unchanged."""
-        if len(args) == 1 and callable(args[0]) and not kwargs:
-            return args[0]
-        return lambda function: function
-
-
-__all__ = ["HAVE_NUMBA", "njit", "intensity_of_distance", "deferred_event", "piece_event", "segment_turns",
+__all__ = ["intensity_of_distance", "deferred_event", "piece_event", "segment_turns",
            "next_piece", "polar_geometry", "polar_crossing", "line_distance", "line_crossing"]
 
 _HALF_PI = 0.5 * math.pi
