@@ -23,26 +23,17 @@ Speed: one call of :meth:`DualCopter.step` is one call of a compiled kernel
 (Eq. 2 and its saturation, as :func:`plant.thrust.motor_thrust_commands`) and integrates the
 sub-steps; its arithmetic is the same, operation for operation, as the plain-Python form it
 replaced (kept as ``tests/dualcopter_reference.py``; the tests compare them bit for bit), and its
-``cos`` is the C library's, as Python's ``math.cos``. Without Numba the kernel runs as plain
-Python.
+``cos`` is the C library's, as Python's ``math.cos``.
 """
 
 import math
 
 import numpy as np
+from numba import njit
 
 from plant.errors import ParameterError, PlantStateError
 from plant.rig import RigParameters
 from plant.thrust import motor_thrust_commands
-
-try:  # Numba is a dependency (setup.cfg); without it the same kernel runs uncompiled.
-    from numba import njit
-except ImportError:  # pragma: no cover - exercised only where numba is absent
-    def njit(*args, **kwargs):
-        """Stand-in for :func:`numba.njit`: return the function unchanged."""
-        if len(args) == 1 and callable(args[0]) and not kwargs:
-            return args[0]
-        return lambda function: function
 
 __all__ = ["DualCopter", "measure_command_step_delay"]
 
