@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["build_bands", "wrap_pi", "search_left", "search_right", "band_range",
+__all__ = ["build_bands", "wrap_pi", "search_left", "search_right", "band_range", "band_swept",
            "RANGE_NONE", "RANGE_FULL", "RANGE_PLAIN", "RANGE_WRAP"]
 
 #: Kinds of a band's range in one segment (:func:`band_range`): none, the whole band, one range,
@@ -118,3 +118,19 @@ def band_range(low, high, delta, start, stop):
         return RANGE_PLAIN, a0, a1
     return RANGE_WRAP, a0, a1 - math.pi
 
+
+
+@njit(cache=True, error_model="numpy")
+def band_swept(kind, a0, a1, band_alpha, start, stop):
+    """The pixels of :func:`band_range`'s range as two index ranges ``[lo1, hi1)``, ``[lo2, hi2)``, in that order.
+
+    ``band_alpha[start:stop]`` are the band's axial angles (sorted); the second range is empty
+    unless the range wraps past π (:data:`RANGE_WRAP`).
+    """
+    if kind == RANGE_FULL:
+        return start, stop, start, start
+    if kind == RANGE_PLAIN:
+        return search_left(band_alpha, start, stop, a0), search_right(band_alpha, start, stop, a1), start, start
+    if kind == RANGE_WRAP:
+        return search_left(band_alpha, start, stop, a0), stop, start, search_right(band_alpha, start, stop, a1)
+    return start, start, start, start

@@ -28,12 +28,11 @@ read-out bus with the noise (:func:`plant.camera.readout.finish`).
 
 import math
 
-import numpy as np
-
 from numba import njit
 
+from plant.camera.kernel_segments import ensure_capacity
 from plant.camera.ordering import sort_by_tick
-from plant.camera.pixel import line_crossing, line_distance, piece_event
+from plant.camera.pixel import NO_LINE_GEOMETRY, line_event, line_source, segment_walk, walk_end
 from plant.camera.pixel import intensity_of_distance as line_intensity
 
 __all__ = ["advance_line", "line_intensity"]
@@ -86,7 +85,6 @@ def advance_line(seg_t, seg_theta, seg_r, rho, phi, u, v, codes, ref, ready, gai
             swing_r = d
     sin0 = math.sin(theta0)
     cos0 = math.cos(theta0)
-    turn_t = np.empty(8, dtype=np.float64)
     n_out = 0
     for i in range(n_pixels):
         rho_i = rho[i]
@@ -103,14 +101,7 @@ def advance_line(seg_t, seg_theta, seg_r, rho, phi, u, v, codes, ref, ready, gai
             if n_out + spaced < need:
                 need = n_out + spaced
         if need > out_t.shape[0]:
-            size = max(2 * out_t.shape[0], need)
-            new_t = np.empty(size, dtype=np.float64)
-            new_pixel = np.empty(size, dtype=np.int64)
-            new_p = np.empty(size, dtype=np.int8)
-            new_t[:n_out] = out_t[:n_out]
-            new_pixel[:n_out] = out_pixel[:n_out]
-            new_p[:n_out] = out_p[:n_out]
-            out_t, out_pixel, out_p = new_t, new_pixel, new_p
+            out_t, out_pixel, out_p = ensure_capacity(out_t, out_pixel, out_p, n_out, need - n_out)
         ref_i = ref[i]
         ready_i = ready[i]
         gain_on_i = gain_on[i]
@@ -133,64 +124,19 @@ def advance_line(seg_t, seg_theta, seg_r, rho, phi, u, v, codes, ref, ready, gai
             if (abs(s_start) - reach > half_ramp + 1e-9 and ref_i * gain_off_i < intensity1 < ref_i * gain_on_i):
                 s_start = s_end
                 continue
-            omega = (seg_theta[sgm + 1] - theta_a) / (tb - ta)
-            q = (seg_r[sgm + 1] - r_a) / (tb - ta)
-            # turning points of s inside the segment: cos ψ = −q / (ρ ω), ψ = φ − θ(t)
-            n_turns = 0
-            if omega != 0.0 and rho_i > 0.0:
-                c = -q / (rho_i * omega)
-                if -1.0 <= c <= 1.0:
-                    base = math.acos(c)
-                    psi_a = phi_i - theta_a
-                    psi_b = phi_i - seg_theta[sgm + 1]
-                    psi_low = min(psi_a, psi_b)
-                    psi_high = max(psi_a, psi_b)
-                    for root in (base, -base):
-                        m = math.ceil((psi_low - root) / (2.0 * math.pi))
-                        psi_turn = root + 2.0 * math.pi * m
-                        while psi_turn < psi_high and n_turns < 8:
-                            if psi_turn > psi_low:
-                                turn_t[n_turns] = ta + (phi_i - psi_turn - theta_a) / omega
-                                n_turns += 1
-                            psi_turn += 2.0 * math.pi
-                    # in time order (at most a few)
-                    for a in range(1, n_turns):
-                        value = turn_t[a]
-                        b = a - 1
-                        while b >= 0 and turn_t[b] > value:
-                            turn_t[b + 1] = turn_t[b]
-                            b -= 1
-                        turn_t[b + 1] = value
-            t1 = ta
-            s1 = s_start
-            for piece in range(n_turns + 1):
-                t2 = tb if piece == n_turns else turn_t[piece]
-                if t2 > tb:
-                    t2 = tb
-                if t2 < t1:
-                    t2 = t1
-                if piece == n_turns:
-                    s2 = s_end
-                else:
-                    s2 = line_distance(t2, ta, theta_a, omega, r_a, q, rho_i, phi_i)
-                intensity2 = line_intensity(s2, ramp_width, dark, bright)
-                if t2 > t1:
-                    geometry = (ramp_width, bright, inverse_span, s1, s2, ta, theta_a, omega, r_a, q, rho_i, phi_i)
-                    phase = 0
-                    t_from = t1
-                    while True:
-                        phase, t_from, ref_i, ready_i, t_event, polarity = piece_event(
-                            phase, t_from, t1, t2, intensity1, intensity2, ref_i, ready_i, gain_on_i, gain_off_i, drop, refractory,
-                            line_crossing, geometry)
-                        if polarity < 0:
-                            break
-                        out_t[n_out] = t_event
-                        out_p[n_out] = polarity
-                        out_pixel[n_out] = code
-                        n_out += 1
-                intensity1 = intensity2
-                t1 = t2
-                s1 = s2
+            source = line_source(ta, tb, theta_a, seg_theta[sgm + 1], r_a, seg_r[sgm + 1], rho_i, phi_i, s_end,
+                                 ramp_width, dark, bright, inverse_span)
+            walk = segment_walk(ta, s_start, intensity1, NO_LINE_GEOMETRY)
+            while True:
+                walk, ref_i, ready_i, t_event, polarity = line_event(
+                    walk, source, ref_i, ready_i, gain_on_i, gain_off_i, drop, refractory)
+                if polarity < 0:
+                    break
+                out_t[n_out] = t_event
+                out_p[n_out] = polarity
+                out_pixel[n_out] = code
+                n_out += 1
+            intensity1, _ = walk_end(walk)
             s_start = s_end
         ref[i] = ref_i
         ready[i] = ready_i

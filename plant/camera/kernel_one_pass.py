@@ -20,11 +20,11 @@ import math
 import numpy as np
 from numba import njit
 
-from plant.camera.bands import RANGE_FULL, RANGE_NONE, RANGE_PLAIN, RANGE_WRAP, band_range, search_left, search_right
+from plant.camera.bands import RANGE_FULL, RANGE_NONE, RANGE_PLAIN, RANGE_WRAP, band_range, band_swept
 from plant.camera.kernel_segments import _GAIN_OFF, _GAIN_ON, _INTENSITY, _MARK, _PHI, _READY, _REF, _RHO, _THETA_AT
 from plant.camera.ordering import order_events
-from plant.camera.pixel import (NO_GEOMETRY, intensity_of_distance, next_piece, piece_event, polar_crossing,
-                                polar_geometry, segment_turns)
+from plant.camera.pixel import (NO_GEOMETRY, constant_walk, intensity_of_distance, polar_event, polar_source,
+                                segment_walk, walk_end)
 
 __all__ = ["PIXEL_INT_COLUMNS", "advance_call", "start_one_pass", "to_one_pass", "to_segment_by_segment"]
 
@@ -260,16 +260,8 @@ def advance_call(seg_t, seg_theta, state, safe, band_alpha, band_pixels, band_of
             kind, a0, a1 = band_range(low_all - margin, high_all + margin, band_delta[b], start, stop)
             if kind == RANGE_NONE:
                 continue
-            lo1 = start
-            hi1 = stop
-            lo2 = start
-            hi2 = start
-            if kind == RANGE_PLAIN:
-                lo1 = search_left(band_alpha, start, stop, a0)
-                hi1 = search_right(band_alpha, start, stop, a1)
-            elif kind == RANGE_WRAP:
-                lo1 = search_left(band_alpha, start, stop, a0)
-                hi2 = min(search_right(band_alpha, start, stop, a1), lo1)
+            lo1, hi1, lo2, hi2 = band_swept(kind, a0, a1, band_alpha, start, stop)
+            hi2 = min(hi2, lo1) if kind == RANGE_WRAP else hi2     # (the two ranges may not overlap)
             hull[b, 0] = lo1
             hull[b, 1] = hi1
             hull[b, 2] = lo2
@@ -353,83 +345,54 @@ def advance_call(seg_t, seg_theta, state, safe, band_alpha, band_pixels, band_of
                     elif alpha <= bounds[s, b, 1]:
                         swept = True
                         rank += n_band
+                psi_b = phi_i - theta_b
                 if not swept:
                     if not is_pending:
                         continue
-                    # A pending pixel the segment does not sweep (advance's step 2).
+                    # A pending pixel the segment does not sweep (advance's pending pixels).
                     if (ready_i >= tb and not drop) or tb <= ta:
                         continue
-                    if explicit:
-                        intensity_i = cached_intensity
+                    if not explicit and cached_theta != theta_a:
+                        cached_intensity = intensity_of_distance(rho_i * math.sin(phi_i - theta_a), ramp_width, dark,
+                                                                 bright)
+                        cached_theta = theta_a
+                    event_key = key
+                    source = polar_source(ta, tb, 0.0, 0.0, 0.0, ramp_width, dark, bright, inverse_span)
+                    walk = constant_walk(ta, tb, cached_intensity, NO_GEOMETRY)
+                else:
+                    # A swept pixel (advance's swept pixels).
+                    event_key = _SWEPT_KEY + rank
+                    if explicit or cached_theta == theta_a:
+                        intensity1 = cached_intensity
+                    elif safe_lo <= theta_a <= safe_hi:
+                        # The intensity at theta_a is strictly between the levels: every comparison of
+                        # the piece's start below then comes out as with any value strictly between
+                        # them (a piece that ends between them too changes nothing), so one stands in.
+                        intensity1 = 0.5 * (ref_i * gain_on_i + ref_i * gain_off_i)
                     else:
-                        if cached_theta != theta_a:
-                            cached_intensity = intensity_of_distance(rho_i * math.sin(phi_i - theta_a),
-                                                                      ramp_width, dark, bright)
-                            cached_theta = theta_a
-                        intensity_i = cached_intensity
-                    phase = 0
-                    t_from = ta
-                    while True:
-                        phase, t_from, ref_i, ready_i, t_event, polarity = piece_event(
-                            phase, t_from, ta, tb, intensity_i, intensity_i, ref_i, ready_i, gain_on_i, gain_off_i, drop, refractory,
-                            polar_crossing, NO_GEOMETRY)
-                        if polarity < 0:
-                            break
-                        gen_t[n_gen] = t_event
-                        gen_p[n_gen] = polarity
-                        gen_code[n_gen, 0] = image_index
-                        gen_code[n_gen, 1] = s
-                        gen_code[n_gen, 2] = key
-                        n_gen += 1
+                        intensity1 = intensity_of_distance(rho_i * math.sin(phi_i - theta_a), ramp_width, dark, bright)
+                    psi_a = phi_i - theta_a
+                    source = polar_source(ta, tb, psi_a, psi_b, rho_i, ramp_width, dark, bright, inverse_span)
+                    walk = segment_walk(ta, psi_a, intensity1, NO_GEOMETRY)
+                while True:
+                    walk, ref_i, ready_i, t_event, polarity = polar_event(
+                        walk, source, ref_i, ready_i, gain_on_i, gain_off_i, drop, refractory)
+                    if polarity < 0:
+                        break
+                    gen_t[n_gen] = t_event
+                    gen_p[n_gen] = polarity
+                    gen_code[n_gen, 0] = image_index
+                    gen_code[n_gen, 1] = s
+                    gen_code[n_gen, 2] = event_key
+                    n_gen += 1
+                intensity1, distance2 = walk_end(walk)
+                if not swept:
                     safe_lo = math.inf
                     safe_hi = -math.inf
-                    if not (intensity_i >= ref_i * gain_on_i or intensity_i <= ref_i * gain_off_i):
+                    if not (intensity1 >= ref_i * gain_on_i or intensity1 <= ref_i * gain_off_i):
                         is_pending = False
                         key = -1
                     continue
-                # A swept pixel (advance's step 3).
-                event_key = _SWEPT_KEY + rank
-                if explicit or cached_theta == theta_a:
-                    intensity1 = cached_intensity
-                elif safe_lo <= theta_a <= safe_hi:
-                    # The intensity at theta_a is strictly between the levels: every comparison of
-                    # the piece's start below then comes out as with any value strictly between
-                    # them (a piece that ends between them too changes nothing), so one stands in.
-                    intensity1 = 0.5 * (ref_i * gain_on_i + ref_i * gain_off_i)
-                else:
-                    intensity1 = intensity_of_distance(rho_i * math.sin(phi_i - theta_a), ramp_width, dark, bright)
-                psi_a = phi_i - theta_a
-                psi_b = phi_i - theta_b
-                turns = segment_turns(ta, tb, psi_a, psi_b)
-                turn = 0
-                t1 = ta
-                psi1 = psi_a
-                distance2 = 0.0
-                last = False
-                while not last:
-                    turn, t2, psi2, last = next_piece(turn, turns, ta, tb, psi_a, psi_b)
-                    distance2 = rho_i * math.sin(psi2)
-                    intensity2 = intensity_of_distance(distance2, ramp_width, dark, bright)
-                    if t2 > t1:
-                        geometry = NO_GEOMETRY if intensity1 == intensity2 else polar_geometry(t1, t2, psi1, psi2, rho_i, ramp_width,
-                                                                                                  bright, inverse_span)
-                        phase = 0
-                        t_from = t1
-                        while True:
-                            phase, t_from, ref_i, ready_i, t_event, polarity = piece_event(
-                                phase, t_from, t1, t2, intensity1, intensity2, ref_i, ready_i, gain_on_i, gain_off_i, drop, refractory,
-                                polar_crossing, geometry)
-                            if polarity < 0:
-                                break
-                            gen_t[n_gen] = t_event
-                            gen_p[n_gen] = polarity
-                            gen_code[n_gen, 0] = image_index
-                            gen_code[n_gen, 1] = s
-                            gen_code[n_gen, 2] = event_key
-                            n_gen += 1
-                    intensity1 = intensity2
-                    t1 = t2
-                    psi1 = psi2
                 # The segment's end: the intensity is the formula's at theta_b from now on.
                 cached_intensity = intensity1
                 cached_theta = theta_b

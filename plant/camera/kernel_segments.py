@@ -15,8 +15,8 @@ counting: every array passed to a helper function or re-assigned inside a loop i
 an atomic operation at each call or iteration. Hence:
 
 * the per-pixel model is written once, in :mod:`plant.camera.pixel`, as helpers that Numba
-  inlines and that take and return only numbers (:func:`plant.camera.pixel.piece_event` gives a
-  pixel's events one at a time; the kernel writes each into its buffers);
+  inlines and that take and return only numbers (:func:`plant.camera.pixel.segment_event` gives a
+  pixel's events over one segment one at a time; the kernel writes each into its buffers);
 * the event buffers are grown at most once per segment, before the pixel loops, for the most
   events the segment can give (with a refractory period a pixel fires at most once per period);
 * a pixel's numbers are one 64-byte row of one array (:data:`STATE_COLUMNS`), so that visiting a
@@ -35,12 +35,11 @@ import math
 import numpy as np
 from numba import njit
 
-from plant.camera.bands import search_left, search_right, wrap_pi
+from plant.camera.bands import RANGE_NONE, band_range, band_swept
 from plant.camera.ordering import sort_by_tick
-from plant.camera.pixel import (NO_GEOMETRY, intensity_of_distance, next_piece, piece_event, polar_crossing,
-                                polar_geometry, segment_turns)
+from plant.camera.pixel import NO_GEOMETRY, constant_walk, polar_event, polar_source, segment_walk, walk_end
 
-__all__ = ["STATE_COLUMNS", "advance", "events_bound_per_pixel_segment"]
+__all__ = ["STATE_COLUMNS", "advance", "events_bound_per_pixel_segment", "ensure_capacity"]
 
 #: Columns of the per-pixel state array (one 64-byte row per pixel, so that visiting a pixel
 #: touches one cache line): polar radius (px), polar angle (rad), reference intensity, time the
@@ -64,7 +63,7 @@ def events_bound_per_pixel_segment(log_contrast, threshold_min):
 
 
 @njit(cache=True, error_model="numpy")
-def _ensure_capacity(out_t, out_pixel, out_p, n_out, needed):
+def ensure_capacity(out_t, out_pixel, out_p, n_out, needed):
     """Grow the output buffers so that ``needed`` more events fit."""
     if n_out + needed <= out_t.shape[0]:
         return out_t, out_pixel, out_p
@@ -148,7 +147,8 @@ def advance(seg_t, seg_theta, state, band_alpha, band_pixels, band_offsets, band
         theta_b = seg_theta[s + 1]
         counters[1] += 1
         mark = float(counters[1])
-        # 1. The pixels the horizon sweeps: contiguous ranges of each band.
+        # 1. The pixels the horizon sweeps: contiguous ranges of each band (two per band, the second
+        #    where the range wraps past π).
         n_ranges = 0
         if theta_a != theta_b:
             low = min(theta_a, theta_b)
@@ -156,28 +156,12 @@ def advance(seg_t, seg_theta, state, band_alpha, band_pixels, band_offsets, band
             for b in range(n_bands):
                 start = band_offsets[b]
                 stop = band_offsets[b + 1]
-                if stop <= start:
+                kind, a0, a1 = band_range(low, high, band_delta[b], start, stop)
+                if kind == RANGE_NONE:
                     continue
-                delta = band_delta[b]
-                width = high - low + 2.0 * delta
-                if width >= math.pi:
-                    range_lo[n_ranges] = start
-                    range_hi[n_ranges] = stop
-                    n_ranges += 1
-                    continue
-                a0 = wrap_pi(low - delta)
-                a1 = a0 + width
-                i0 = search_left(band_alpha, start, stop, a0)
-                if a1 <= math.pi:
-                    range_lo[n_ranges] = i0
-                    range_hi[n_ranges] = search_right(band_alpha, start, stop, a1)
-                    n_ranges += 1
-                else:
-                    range_lo[n_ranges] = i0
-                    range_hi[n_ranges] = stop
-                    range_lo[n_ranges + 1] = start
-                    range_hi[n_ranges + 1] = search_right(band_alpha, start, stop, a1 - math.pi)
-                    n_ranges += 2
+                range_lo[n_ranges], range_hi[n_ranges], range_lo[n_ranges + 1], range_hi[n_ranges + 1] = \
+                    band_swept(kind, a0, a1, band_alpha, start, stop)
+                n_ranges += 2
         n_swept = 0
         for r in range(n_ranges):
             n_swept += range_hi[r] - range_lo[r]
@@ -192,87 +176,53 @@ def advance(seg_t, seg_theta, state, band_alpha, band_pixels, band_offsets, band
                 per_pixel = int(spaced)
         needed = (n_swept + counters[0]) * per_pixel
         if n_out + needed > out_t.shape[0]:
-            out_t, out_pixel, out_p = _ensure_capacity(out_t, out_pixel, out_p, n_out, needed)
-        # 2. Pending pixels the horizon does not sweep: constant intensity, deferred events only.
-        n_pending_old = counters[0]
+            out_t, out_pixel, out_p = ensure_capacity(out_t, out_pixel, out_p, n_out, needed)
+        # 2. The pixels to visit: first the pending pixels the horizon does not sweep (constant
+        #    intensity, deferred events only), then the swept pixels, exactly: the segment is cut
+        #    where sin ψ turns (ψ = π/2 + mπ) into monotone pieces, and each piece's events are
+        #    found in closed form.
+        no_source = polar_source(ta, tb, 0.0, 0.0, 0.0, ramp_width, dark, bright, inverse_span)
         n_pending_new = 0
-        for k in range(n_pending_old):
-            i = pending[k]
-            if state[i, _MARK] == mark:
-                continue
-            ready_i = state[i, _READY]
-            if (ready_i >= tb and not drop) or tb <= ta:
-                # Still refractory for the whole segment (or a jump): nothing changes yet.
-                pending[n_pending_new] = i
-                n_pending_new += 1
-                continue
-            intensity_i = state[i, _INTENSITY]
-            ref_i = state[i, _REF]
-            gain_on_i = state[i, _GAIN_ON]
-            gain_off_i = state[i, _GAIN_OFF]
-            image_index = band_pixels[i]
-            phase = 0
-            t_from = ta
-            while True:
-                phase, t_from, ref_i, ready_i, t_event, polarity = piece_event(
-                    phase, t_from, ta, tb, intensity_i, intensity_i, ref_i, ready_i, gain_on_i, gain_off_i, drop, refractory,
-                    polar_crossing, NO_GEOMETRY)
-                if polarity < 0:
-                    break
-                out_t[n_out] = t_event
-                out_p[n_out] = polarity
-                out_pixel[n_out] = image_index
-                n_out += 1
-            state[i, _REF] = ref_i
-            state[i, _READY] = ready_i
-            if intensity_i >= ref_i * gain_on_i or intensity_i <= ref_i * gain_off_i:
-                pending[n_pending_new] = i
-                n_pending_new += 1
-        # 3. Swept pixels, exactly: the segment is cut where sin ψ turns (ψ = π/2 + mπ) into
-        #    monotone pieces, and each piece's events are found in closed form.
-        for r in range(n_ranges):
-            for i in range(range_lo[r], range_hi[r]):
-                rho_i = state[i, _RHO]
+        for part in range(n_ranges + 1):
+            lo = 0 if part == 0 else range_lo[part - 1]
+            hi = counters[0] if part == 0 else range_hi[part - 1]
+            for k in range(lo, hi):
+                if part == 0:
+                    i = pending[k]
+                    if state[i, _MARK] == mark:
+                        continue
+                    if (state[i, _READY] >= tb and not drop) or tb <= ta:
+                        # Still refractory for the whole segment (or a jump): nothing changes yet.
+                        pending[n_pending_new] = i
+                        n_pending_new += 1
+                        continue
+                    source = no_source
+                    walk = constant_walk(ta, tb, state[i, _INTENSITY], NO_GEOMETRY)
+                else:
+                    i = k
+                    psi_a = state[i, _PHI] - theta_a
+                    source = polar_source(ta, tb, psi_a, state[i, _PHI] - theta_b, state[i, _RHO], ramp_width, dark,
+                                          bright, inverse_span)
+                    walk = segment_walk(ta, psi_a, state[i, _INTENSITY], NO_GEOMETRY)
                 ref_i = state[i, _REF]
                 ready_i = state[i, _READY]
                 gain_on_i = state[i, _GAIN_ON]
                 gain_off_i = state[i, _GAIN_OFF]
                 image_index = band_pixels[i]
-                intensity1 = state[i, _INTENSITY]
-                psi_a = state[i, _PHI] - theta_a
-                psi_b = state[i, _PHI] - theta_b
-                turns = segment_turns(ta, tb, psi_a, psi_b)
-                turn = 0
-                t1 = ta
-                psi1 = psi_a
-                distance2 = 0.0
-                last = False
-                while not last:
-                    turn, t2, psi2, last = next_piece(turn, turns, ta, tb, psi_a, psi_b)
-                    distance2 = rho_i * math.sin(psi2)
-                    intensity2 = intensity_of_distance(distance2, ramp_width, dark, bright)
-                    if t2 > t1:
-                        geometry = NO_GEOMETRY if intensity1 == intensity2 else polar_geometry(t1, t2, psi1, psi2, rho_i, ramp_width,
-                                                                                                  bright, inverse_span)
-                        phase = 0
-                        t_from = t1
-                        while True:
-                            phase, t_from, ref_i, ready_i, t_event, polarity = piece_event(
-                                phase, t_from, t1, t2, intensity1, intensity2, ref_i, ready_i, gain_on_i, gain_off_i, drop, refractory,
-                                polar_crossing, geometry)
-                            if polarity < 0:
-                                break
-                            out_t[n_out] = t_event
-                            out_p[n_out] = polarity
-                            out_pixel[n_out] = image_index
-                            n_out += 1
-                    intensity1 = intensity2
-                    t1 = t2
-                    psi1 = psi2
+                while True:
+                    walk, ref_i, ready_i, t_event, polarity = polar_event(
+                        walk, source, ref_i, ready_i, gain_on_i, gain_off_i, drop, refractory)
+                    if polarity < 0:
+                        break
+                    out_t[n_out] = t_event
+                    out_p[n_out] = polarity
+                    out_pixel[n_out] = image_index
+                    n_out += 1
+                intensity_i, _ = walk_end(walk)
                 state[i, _REF] = ref_i
                 state[i, _READY] = ready_i
-                state[i, _INTENSITY] = intensity1
-                if intensity1 >= ref_i * gain_on_i or intensity1 <= ref_i * gain_off_i:
+                state[i, _INTENSITY] = intensity_i
+                if intensity_i >= ref_i * gain_on_i or intensity_i <= ref_i * gain_off_i:
                     pending[n_pending_new] = i
                     n_pending_new += 1
         counters[0] = n_pending_new

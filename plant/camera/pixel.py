@@ -40,12 +40,16 @@ import math
 
 from numba import njit
 
-__all__ = ["intensity_of_distance", "deferred_event", "piece_event", "segment_turns",
-           "next_piece", "polar_geometry", "polar_crossing", "line_distance", "line_crossing"]
+__all__ = ["intensity_of_distance", "deferred_event", "piece_event", "segment_turns", "next_piece", "polar_geometry",
+           "polar_crossing", "line_distance", "line_crossing", "polar_source", "polar_piece_end", "polar_piece_geometry",
+           "line_source", "line_piece_end", "line_piece_geometry", "segment_walk", "constant_walk", "walk_end",
+           "segment_event", "polar_event", "line_event", "NO_GEOMETRY", "NO_LINE_GEOMETRY"]
 
 _HALF_PI = 0.5 * math.pi
 #: :func:`polar_crossing`'s numbers where none are needed (a piece of constant intensity).
 NO_GEOMETRY = (0.0, 0, 0.0, 0.0, 0.0, 0.0, 0.0)
+#: :func:`line_crossing`'s numbers where none are needed (a walk's start, :func:`segment_walk`).
+NO_LINE_GEOMETRY = (0.0,) * 12
 _INV_PI = 1.0 / math.pi
 #: The line kernel's root search stops once its bracket is this narrow, µs.
 _TIME_TOLERANCE_US = 1e-7
@@ -82,6 +86,21 @@ def deferred_event(intensity, ref, gain_on, gain_off):
     if intensity <= level_off:
         return 0, level_off
     return -1, ref
+
+
+@njit(inline="always", error_model="numpy")
+def _next_level(rising, ref, gain_on, gain_off, intensity1, intensity2):
+    """The pixel's next level in the direction of a monotone piece's change from ``intensity1`` to ``intensity2``.
+
+    Returns ``(level, reached, polarity, crossed_at_start)``: the level (ON's when rising, OFF's
+    when falling), whether the piece reaches it, the event's polarity, and whether the piece's
+    start is already at or beyond it.
+    """
+    if rising:
+        level = ref * gain_on
+        return level, not level > intensity2, 1, level <= intensity1
+    level = ref * gain_off
+    return level, not level < intensity2, 0, level >= intensity1
 
 
 @njit(inline="always", error_model="numpy")
@@ -143,18 +162,10 @@ def piece_event(phase, t_from, t1, t2, intensity1, intensity2, ref, ready, gain_
             if t1 >= ready:
                 return 1, t_from, ref, t1 + refractory, t1, polarity
         while True:
-            if rising:
-                level = ref * gain_on
-                if level > intensity2:
-                    break
-                polarity = 1
-                crossed_at_start = level <= intensity1
-            else:
-                level = ref * gain_off
-                if level < intensity2:
-                    break
-                polarity = 0
-                crossed_at_start = level >= intensity1
+            level, reached, polarity, crossed_at_start = _next_level(rising, ref, gain_on, gain_off, intensity1,
+                                                                     intensity2)
+            if not reached:
+                break
             if crossed_at_start:
                 t_cross = t1
             else:
@@ -185,18 +196,9 @@ def piece_event(phase, t_from, t1, t2, intensity1, intensity2, ref, ready, gain_
         phase = 2
     # Events in the direction of change: at each level's crossing, or when the pixel is ready.
     if t_from < t2:
-        if rising:
-            level = ref * gain_on
-            if level > intensity2:
-                return 3, t_from, ref, ready, t1, -1
-            polarity = 1
-            crossed_at_start = level <= intensity1
-        else:
-            level = ref * gain_off
-            if level < intensity2:
-                return 3, t_from, ref, ready, t1, -1
-            polarity = 0
-            crossed_at_start = level >= intensity1
+        level, reached, polarity, crossed_at_start = _next_level(rising, ref, gain_on, gain_off, intensity1, intensity2)
+        if not reached:
+            return 3, t_from, ref, ready, t1, -1
         if crossed_at_start:
             t_event = t_from
         else:
@@ -320,3 +322,180 @@ def line_crossing(level, t1, t2, geometry):
                 f_lo *= 0.5
             side = 1
     return hi
+
+
+# ----------------------------------------------------------------------------------------------
+# Sources of pieces: how a segment is cut into monotone pieces, and each piece's crossing numbers
+
+
+@njit(inline="always", error_model="numpy")
+def polar_source(ta, tb, psi_a, psi_b, rho, ramp_width, dark, bright, inverse_span):
+    """The pieces of a segment of a horizon through the centre, for :func:`segment_event`.
+
+    ``ψ = φ − θ`` (rad) goes linearly from ``psi_a`` at ``ta`` to ``psi_b`` at ``tb`` (µs); the
+    pixel is at radius ``rho`` (px). Its pieces end where ``sin ψ`` turns (:func:`segment_turns`).
+    """
+    return (ta, tb, psi_a, psi_b, rho, segment_turns(ta, tb, psi_a, psi_b), ramp_width, dark, bright, inverse_span)
+
+
+@njit(inline="always", error_model="numpy")
+def polar_piece_end(source, turn, t1):
+    """The end of the next piece of a :func:`polar_source`: ``(turn, t2, ψ2, s2, I2, last)``."""
+    ta, tb, psi_a, psi_b, rho, turns, ramp_width, dark, bright, inverse_span = source
+    turn, t2, psi2, last = next_piece(turn, turns, ta, tb, psi_a, psi_b)
+    distance2 = rho * math.sin(psi2)
+    return turn, t2, psi2, distance2, intensity_of_distance(distance2, ramp_width, dark, bright), last
+
+
+@njit(inline="always", error_model="numpy")
+def polar_piece_geometry(source, t1, t2, psi1, psi2, intensity1, intensity2):
+    """:func:`polar_crossing`'s numbers for the piece from ``(t1, ψ1)`` to ``(t2, ψ2)`` of a :func:`polar_source`."""
+    if intensity1 == intensity2:
+        return NO_GEOMETRY
+    return polar_geometry(t1, t2, psi1, psi2, source[4], source[6], source[8], source[9])
+
+
+@njit(inline="always", error_model="numpy")
+def line_source(ta, tb, theta_a, theta_b, r_a, r_b, rho, phi, s_end, ramp_width, dark, bright, inverse_span):
+    """The pieces of a segment of a general line, for :func:`segment_event`.
+
+    The line's angle goes linearly from ``theta_a`` to ``theta_b`` (rad) and its offset from
+    ``r_a`` to ``r_b`` (px) over ``[ta, tb]`` (µs, ``tb > ta``); the pixel is at ``(ρ, φ)`` (px,
+    rad), its signed distance ``s_end`` (px) at ``tb``. The pieces end where ``ds/dt`` vanishes,
+    ``cos(φ − θ) = −r'/(ρ θ')``: at most one root of each sign of ``acos`` (ψ spans less than 2π,
+    a segment less than 90°), so at most two turns, in time order.
+    """
+    omega = (theta_b - theta_a) / (tb - ta)
+    q = (r_b - r_a) / (tb - ta)
+    n_turns = 0
+    turn_first = 0.0
+    turn_second = 0.0
+    if omega != 0.0 and rho > 0.0:
+        c = -q / (rho * omega)
+        if -1.0 <= c <= 1.0:
+            base = math.acos(c)
+            psi_a = phi - theta_a
+            psi_b = phi - theta_b
+            psi_low = min(psi_a, psi_b)
+            psi_high = max(psi_a, psi_b)
+            for root in (base, -base):
+                # the first ψ of this root's family at or above ψ's range start (the next is 2π on)
+                psi_turn = root + 2.0 * math.pi * math.ceil((psi_low - root) / (2.0 * math.pi))
+                if psi_low < psi_turn < psi_high:
+                    t_turn = ta + (phi - psi_turn - theta_a) / omega
+                    if n_turns == 0:
+                        turn_first = t_turn
+                    elif t_turn < turn_first:
+                        turn_second = turn_first
+                        turn_first = t_turn
+                    else:
+                        turn_second = t_turn
+                    n_turns += 1
+    return (ta, tb, theta_a, omega, r_a, q, rho, phi, s_end, n_turns, turn_first, turn_second, ramp_width, dark, bright,
+            inverse_span)
+
+
+@njit(inline="always", error_model="numpy")
+def line_piece_end(source, turn, t1):
+    """The end of the next piece of a :func:`line_source`: ``(turn, t2, s2, s2, I2, last)``."""
+    ta, tb, theta_a, omega, r_a, q, rho, phi, s_end, n_turns, turn_first, turn_second, ramp_width, dark, bright, \
+        inverse_span = source
+    last = turn == n_turns
+    t2 = tb if last else (turn_first if turn == 0 else turn_second)
+    if t2 > tb:
+        t2 = tb
+    if t2 < t1:
+        t2 = t1
+    s2 = s_end if last else line_distance(t2, ta, theta_a, omega, r_a, q, rho, phi)
+    return turn + 1, t2, s2, s2, intensity_of_distance(s2, ramp_width, dark, bright), last
+
+
+@njit(inline="always", error_model="numpy")
+def line_piece_geometry(source, t1, t2, s1, s2, intensity1, intensity2):
+    """:func:`line_crossing`'s numbers for the piece from ``(t1, s1)`` to ``(t2, s2)`` of a :func:`line_source`."""
+    ta, tb, theta_a, omega, r_a, q, rho, phi = source[0], source[1], source[2], source[3], source[4], source[5], \
+        source[6], source[7]
+    return (source[12], source[14], source[15], s1, s2, ta, theta_a, omega, r_a, q, rho, phi)
+
+
+# ----------------------------------------------------------------------------------------------
+# One pixel over one segment: its events one at a time
+
+
+@njit(inline="always", error_model="numpy")
+def segment_walk(ta, x_a, intensity_a, no_geometry):
+    """The state of :func:`segment_event` at the start ``ta`` of a segment.
+
+    ``x_a``: the source's position at ``ta`` (ψ for :func:`polar_source`, the signed distance for
+    :func:`line_source`); ``intensity_a``: the pixel's intensity there; ``no_geometry``: a value
+    of the type of the source's crossing numbers.
+    """
+    return (0, False, 3, ta, ta, x_a, intensity_a, ta, x_a, 0.0, intensity_a, no_geometry)
+
+
+@njit(inline="always", error_model="numpy")
+def constant_walk(ta, tb, intensity, no_geometry):
+    """The state of :func:`segment_event` for a segment ``[ta, tb)`` of constant intensity (one piece)."""
+    return (0, True, 0, ta, ta, 0.0, intensity, tb, 0.0, 0.0, intensity, no_geometry)
+
+
+@njit(inline="always", error_model="numpy")
+def walk_end(walk):
+    """``(intensity, s)`` at the end of a walked segment: the pixel's intensity and signed distance (px)."""
+    return walk[6], walk[9]
+
+
+@njit(inline="always", error_model="numpy")
+def segment_event(walk, source, ref, ready, gain_on, gain_off, drop, refractory, piece_end, piece_geometry,
+                  crossing):
+    """The next event of a pixel in a segment, walking the segment's pieces in time order.
+
+    Start with :func:`segment_walk` (or :func:`constant_walk`) and call with what the previous
+    call returned until the polarity is −1 (then :func:`walk_end` gives the pixel's intensity at
+    the segment's end). ``source`` says how the segment is cut into pieces of monotone intensity:
+    ``piece_end(source, turn, t1)`` gives the next piece's end, ``piece_geometry`` the numbers of
+    ``crossing`` on it (:func:`polar_source`, :func:`line_source`); each piece is walked by
+    :func:`piece_event`. Only numbers go in and out.
+
+    Returns
+    -------
+    walk, ref, ready, t_event, polarity
+        The state to pass back, the pixel's reference and ready time (µs), the event's time (µs)
+        and polarity (1 ON, 0 OFF; −1: no more in this segment).
+    """
+    turn, last, phase, t_from, t1, x1, intensity1, t2, x2, s2, intensity2, geometry = walk
+    while True:
+        if phase == 3:     # the piece is done (or none begun): on to the next
+            intensity1 = intensity2
+            t1 = t2
+            x1 = x2
+            if last:
+                return ((turn, last, phase, t_from, t1, x1, intensity1, t2, x2, s2, intensity2, geometry), ref, ready,
+                        t1, -1)
+            turn, t2, x2, s2, intensity2, last = piece_end(source, turn, t1)
+            if not t2 > t1:
+                continue
+            geometry = piece_geometry(source, t1, t2, x1, x2, intensity1, intensity2)
+            phase = 0
+            t_from = t1
+        phase, t_from, ref, ready, t_event, polarity = piece_event(
+            phase, t_from, t1, t2, intensity1, intensity2, ref, ready, gain_on, gain_off, drop, refractory, crossing,
+            geometry)
+        if polarity >= 0:
+            return (turn, last, phase, t_from, t1, x1, intensity1, t2, x2, s2, intensity2, geometry), ref, ready, \
+                t_event, polarity
+        phase = 3
+
+
+@njit(inline="always", error_model="numpy")
+def polar_event(walk, source, ref, ready, gain_on, gain_off, drop, refractory):
+    """:func:`segment_event` for a horizon through the centre (a :func:`polar_source`)."""
+    return segment_event(walk, source, ref, ready, gain_on, gain_off, drop, refractory, polar_piece_end,
+                         polar_piece_geometry, polar_crossing)
+
+
+@njit(inline="always", error_model="numpy")
+def line_event(walk, source, ref, ready, gain_on, gain_off, drop, refractory):
+    """:func:`segment_event` for a general line (a :func:`line_source`)."""
+    return segment_event(walk, source, ref, ready, gain_on, gain_off, drop, refractory, line_piece_end,
+                         line_piece_geometry, line_crossing)

@@ -45,6 +45,18 @@ def _cache_line_aligned_rows(n_rows, n_columns):
     return buffer[skip:skip + n_rows * n_columns].reshape(n_rows, n_columns)
 
 
+def _float_entry(index):
+    """A property kept in the camera's ``_floats`` at ``index`` (None before the first call)."""
+
+    def get(camera):
+        return None if camera._time_us is None else float(camera._floats[index])
+
+    def set(camera, value):
+        camera._floats[index] = value
+
+    return property(get, set)
+
+
 class EventCamera:
     """The event camera: events of the next interval, given the seen horizon angle over it.
 
@@ -183,23 +195,10 @@ class EventCamera:
     # ------------------------------------------------------------------------------------------
     # Public state
 
-    @property
-    def _theta_rad(self):
-        """Unwrapped seen horizon angle at :attr:`time_us`, rad (None before the first call; kept in ``_floats``)."""
-        return None if self._time_us is None else float(self._floats[step.F_THETA])
-
-    @_theta_rad.setter
-    def _theta_rad(self, value):
-        self._floats[step.F_THETA] = value
-
-    @property
-    def _last_angle_deg(self):
-        """The caller's last angle sample, degrees (None before the first call; kept in ``_floats``)."""
-        return None if self._time_us is None else float(self._floats[step.F_LAST_ANGLE])
-
-    @_last_angle_deg.setter
-    def _last_angle_deg(self, value):
-        self._floats[step.F_LAST_ANGLE] = value
+    #: Unwrapped seen horizon angle at :attr:`time_us`, rad (None before the first call).
+    _theta_rad = _float_entry(step.F_THETA)
+    #: The caller's last angle sample, degrees (None before the first call).
+    _last_angle_deg = _float_entry(step.F_LAST_ANGLE)
 
     @property
     def time_us(self):
@@ -213,13 +212,15 @@ class EventCamera:
 
     @property
     def threshold_on(self):
-        view = self._threshold_on.reshape(self.height, self.width).view()
-        view.flags.writeable = False
-        return view
+        return self._image_view(self._threshold_on)
 
     @property
     def threshold_off(self):
-        view = self._threshold_off.reshape(self.height, self.width).view()
+        return self._image_view(self._threshold_off)
+
+    def _image_view(self, values):
+        """A read-only view of per-pixel ``values`` (image order) as an image ``(height, width)``."""
+        view = values.reshape(self.height, self.width).view()
         view.flags.writeable = False
         return view
 
@@ -283,8 +284,15 @@ class EventCamera:
             t, angle, self._theta_rad, self._last_angle_deg, math.radians(MAX_SEGMENT_DEG))
         if code != trajectory.TRAJECTORY_OK:
             raise ParameterError(self._trajectory_problem(code, index, t, angle))
+        return self._read_out(self._advance(seg_t, seg_theta), t, angle, seg_theta)
+
+    def _read_out(self, n_signal, t, angle, seg_theta):
+        """The call's events: the signal events in the buffers with the noise, through the read-out bus.
+
+        For the kernels run from Python (segment by segment, general line); :func:`plant.camera.step.step`
+        does the same in its own dispatch. Moves the camera to the call's end.
+        """
         t_start, t_end = float(t[0]), float(t[-1])
-        n_signal = self._advance(seg_t, seg_theta)
         noise_t, noise_pixel, noise_p = self._noise_window(t_start, t_end)
         events = np.empty(n_signal + len(noise_t) + len(self._queue_t), dtype=EVENT_DTYPE)
         n_done, self._queue_t, self._queue_pixel, self._queue_p, self._bus_last_us = readout.finish(
@@ -292,11 +300,10 @@ class EventCamera:
             noise_t, noise_pixel, noise_p, t_start,
             self._queue_t, self._queue_pixel, self._queue_p,
             self._bus_last_us, self._bus_interval_us, t_end, events)
-        events = events[:n_done]
         self._time_us = t_end
         self._theta_rad = float(seg_theta[-1])
         self._last_angle_deg = float(angle[-1])
-        return events
+        return events[:n_done]
 
     def _events_of_line(self, t, angle, offset_px):
         """:meth:`events_until` for a general line (:mod:`plant.camera.kernel_line`)."""
@@ -328,19 +335,8 @@ class EventCamera:
             float(self.params.refractory_period_us), self.params.refractory_rule == "drop", float(EDGE_RAMP_WIDTH_PX),
             float(scene.dark_reflectance), float(scene.bright_reflectance), int(self._events_bound),
             self._buffer_t, self._buffer_pixel, self._buffer_p)
-        t_start, t_end = float(t[0]), float(t[-1])
-        noise_t, noise_pixel, noise_p = self._noise_window(t_start, t_end)
-        events = np.empty(n_signal + len(noise_t) + len(self._queue_t), dtype=EVENT_DTYPE)
-        n_done, self._queue_t, self._queue_pixel, self._queue_p, self._bus_last_us = readout.finish(
-            self._buffer_t, self._buffer_pixel, self._buffer_p, n_signal,
-            noise_t, noise_pixel, noise_p, t_start,
-            self._queue_t, self._queue_pixel, self._queue_p,
-            self._bus_last_us, self._bus_interval_us, t_end, events)
-        self._time_us = t_end
-        self._theta_rad = float(seg_theta[-1])
-        self._last_angle_deg = float(angle[-1])
         line["offset_px"] = float(offset[-1])
-        return events[:n_done]
+        return self._read_out(n_signal, t, angle, seg_theta)
 
     # ------------------------------------------------------------------------------------------
     # Internals
