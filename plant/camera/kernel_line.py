@@ -21,7 +21,8 @@ be used; one root finder for both keeps this kernel one code path.)
 
 Which pixels are visited: those whose signed distance can reach the edge's ramp during the
 call, ``|s(t0)| − (ρ max|θ − θ0| + max|r − r0|) ≤ w/2`` (since ``|∂s/∂θ| ≤ ρ``), and those with a
-deferred event due. The events are put in µs-tick order with
+deferred event due. The first are looked for only in a band around the line, a range of columns
+in each row (:func:`_pixels_to_visit`), not among all the sensor's pixels. The events are put in µs-tick order with
 :func:`plant.camera.ordering.sort_by_tick` (ties in pixel order) and then go through the same
 read-out bus with the noise (:func:`plant.camera.readout.finish`).
 """
@@ -39,7 +40,8 @@ __all__ = ["advance_line", "line_intensity"]
 
 @njit(cache=True, error_model="numpy")
 def advance_line(seg_t, seg_theta, seg_r, rho, phi, u, v, codes, ref, ready, gain_on, gain_off, intensity, pending,
-                 refractory, drop, ramp_width, dark, bright, events_bound, out_t, out_pixel, out_p):
+                 counters, visits, sensor, refractory, drop, ramp_width, dark, bright, events_bound, out_t, out_pixel,
+                 out_p):
     """Advance the pixels over one call's segments for a general line; collect the signal events.
 
     Parameters
@@ -55,8 +57,13 @@ def advance_line(seg_t, seg_theta, seg_r, rho, phi, u, v, codes, ref, ready, gai
     ref, ready, gain_on, gain_off, intensity : float64 arrays
         Each pixel's reference intensity, end of its refractory period (µs), threshold gains and
         current intensity (updated in place).
-    pending : bool array
-        Pixels with a deferred event due (updated in place).
+    pending, counters : int64 arrays
+        ``pending[:counters[0]]``: the pixels with a deferred event due, in image order (updated).
+    visits : int64 array, length n_pixels
+        Scratch: the pixels to visit (:func:`_pixels_to_visit`).
+    sensor : tuple
+        ``(width, height, cx, cy, rho_max)``: the sensor's size (px), its centre (column, row) and
+        the largest radius of a pixel centre (px).
     refractory, drop, ramp_width, dark, bright, events_bound
         As :func:`plant.camera.kernel_segments.advance` (``events_bound``: the most events of one pixel
         in one segment).
@@ -69,7 +76,6 @@ def advance_line(seg_t, seg_theta, seg_r, rho, phi, u, v, codes, ref, ready, gai
         The events ordered by µs tick (ties in pixel order).
     """
     n_seg = seg_t.shape[0] - 1
-    n_pixels = rho.shape[0]
     inverse_span = 1.0 / (bright - dark)
     half_ramp = 0.5 * ramp_width
     theta0 = seg_theta[0]
@@ -83,16 +89,14 @@ def advance_line(seg_t, seg_theta, seg_r, rho, phi, u, v, codes, ref, ready, gai
         d = abs(seg_r[k] - r0)
         if d > swing_r:
             swing_r = d
-    sin0 = math.sin(theta0)
-    cos0 = math.cos(theta0)
+    n_visits = _pixels_to_visit(seg_theta[0], seg_r[0], swing_theta, swing_r, half_ramp, u, v, rho, pending,
+                                counters[0], visits, sensor)
+    n_pending = 0
     n_out = 0
-    for i in range(n_pixels):
+    for k in range(n_visits):
+        i = visits[k]
         rho_i = rho[i]
         phi_i = phi[i]
-        if not pending[i]:
-            s0 = v[i] * cos0 - u[i] * sin0 - r0
-            if abs(s0) - (rho_i * swing_theta + swing_r) > half_ramp + 1e-9:
-                continue
         # room for this pixel's events in the call: at most events_bound per segment, and with a
         # refractory period at most one per period (one more per segment for rounding)
         need = n_out + events_bound * (n_seg + 1)
@@ -141,6 +145,62 @@ def advance_line(seg_t, seg_theta, seg_r, rho, phi, u, v, codes, ref, ready, gai
         ref[i] = ref_i
         ready[i] = ready_i
         intensity[i] = intensity1
-        pending[i] = intensity1 >= ref_i * gain_on_i or intensity1 <= ref_i * gain_off_i
+        if intensity1 >= ref_i * gain_on_i or intensity1 <= ref_i * gain_off_i:
+            pending[n_pending] = i
+            n_pending += 1
+    counters[0] = n_pending
     sort_by_tick(out_t, out_pixel, out_p, 0, n_out)
     return out_t, out_pixel, out_p, n_out
+
+
+@njit(cache=True, error_model="numpy")
+def _pixels_to_visit(theta0, r0, swing_theta, swing_r, half_ramp, u, v, rho, pending, n_pending, visits, sensor):
+    """The pixels :func:`advance_line` visits in a call, in image order; returns how many.
+
+    Those whose signed distance can reach the ramp, ``|s(t0)| − (ρ swing_θ + swing_r) ≤ w/2``
+    (with a margin of 1e-9 px), and the pending ones. The first lie within
+    ``D = ρ_max swing_θ + swing_r + w/2`` of the line at the call's start, a range of columns in
+    each row (the line ``s = v cos θ0 − u sin θ0 − r0``, solved for ``u`` at ``|s| = D``, widened
+    by a pixel against rounding); only those are tested, row by row, so the pixels come in image
+    order, merged with the pending list, into ``visits[:n]``.
+    """
+    width, height, cx, cy, rho_max = sensor
+    sin0 = math.sin(theta0)
+    cos0 = math.cos(theta0)
+    reach = rho_max * swing_theta + swing_r + half_ramp + 1e-9
+    n = 0
+    p = 0
+    for y in range(height):
+        c = (cy - y) * cos0 - r0            # s = c − u sin θ0 along the row
+        if sin0 == 0.0:
+            x_lo = 0
+            x_hi = width - 1 if abs(c) <= reach + 1.0 else -1
+        else:
+            a = (c - reach) / sin0 + cx
+            b = (c + reach) / sin0 + cx
+            lo = max(min(a, b) - 1.0, 0.0)
+            hi = min(max(a, b) + 1.0, width - 1.0)
+            x_lo = int(math.ceil(lo))
+            x_hi = int(math.floor(hi)) if hi >= lo else -1
+        row = y * width
+        for x in range(x_lo, x_hi + 1):
+            i = row + x
+            while p < n_pending and pending[p] < i:
+                visits[n] = pending[p]
+                n += 1
+                p += 1
+            if p < n_pending and pending[p] == i:
+                visits[n] = i
+                n += 1
+                p += 1
+                continue
+            s0 = v[i] * cos0 - u[i] * sin0 - r0
+            if abs(s0) - (rho[i] * swing_theta + swing_r) > half_ramp + 1e-9:
+                continue
+            visits[n] = i
+            n += 1
+    while p < n_pending:
+        visits[n] = pending[p]
+        n += 1
+        p += 1
+    return n

@@ -190,7 +190,10 @@ class EventCamera:
                 "codes": readout.pixel_code(index % self.width, index // self.width),
                 "ref": np.zeros(n_pixels), "ready": np.full(n_pixels, -np.inf),
                 "gain_on": np.exp(on), "gain_off": np.exp(-off), "intensity": np.zeros(n_pixels),
-                "pending": np.zeros(n_pixels, dtype=np.bool_), "offset_px": 0.0}
+                "pending": np.zeros(n_pixels, dtype=np.int64), "counters": np.zeros(1, dtype=np.int64),
+                "visits": np.zeros(n_pixels, dtype=np.int64),
+                "sensor": (self.width, self.height) + tuple(map(float, self.scene.centre_xy)) + (float(rho.max()),),
+                "offset_px": 0.0}
 
     # ------------------------------------------------------------------------------------------
     # Public state
@@ -331,7 +334,8 @@ class EventCamera:
         seg_r[0] = line["offset_px"]
         self._buffer_t, self._buffer_pixel, self._buffer_p, n_signal = kernel_line.advance_line(
             seg_t, seg_theta, seg_r, line["rho"], line["phi"], line["u"], line["v"], line["codes"], line["ref"], line["ready"],
-            line["gain_on"], line["gain_off"], line["intensity"], line["pending"],
+            line["gain_on"], line["gain_off"], line["intensity"], line["pending"], line["counters"], line["visits"],
+            line["sensor"],
             float(self.params.refractory_period_us), self.params.refractory_rule == "drop", float(EDGE_RAMP_WIDTH_PX),
             float(scene.dark_reflectance), float(scene.bright_reflectance), int(self._events_bound),
             self._buffer_t, self._buffer_pixel, self._buffer_p)
