@@ -1,8 +1,8 @@
 """The camera's compiled kernels against plain reference implementations.
 
-The kernels (:mod:`plant.camera`'s ``kernel_*``, ``ordering``, ``bands``, ``readout``) are written for speed: a counting sort on the µs tick,
-hand-written binary searches, a one-pass merge of signal and noise through the read-out bus, and
-event buffers grown once per segment. Each is checked here against the obvious NumPy or Python
+The kernels (:mod:`plant.camera`'s ``kernel_*``, ``ordering``, ``bands``, ``readout``) are written
+for speed: a counting sort on the µs tick, hand-written binary searches, a one-pass merge of signal
+and noise through the read-out bus, and event buffers grown once per segment. Each is checked here against the obvious NumPy or Python
 formulation; all comparisons are exact (the same floating-point operations, or integers).
 """
 
@@ -324,3 +324,29 @@ def test_switching_between_the_kernels_gives_the_segment_by_segment_events(rule)
     assert sum(map(len, expected)) > 10_000
     assert [len(e) for e in got] == [len(e) for e in expected]
     assert np.array_equal(np.concatenate(got), np.concatenate(expected))
+
+
+def test_the_general_line_kernel_finds_the_pixels_near_the_line_as_a_scan_of_every_pixel():
+    """The band search (a range of columns per row) gives exactly the pixels a test of every pixel
+    gives, in image order, merged with the pending ones: lines of every slope (horizontal,
+    vertical, off the sensor), swings from none to large."""
+    from plant.camera import kernel_line
+
+    camera = EventCamera(CameraParameters(width=64, height=48), seed=0, horizon_through_centre=False)
+    line = camera._line
+    u, v, rho = line["u"], line["v"], line["rho"]
+    rng = np.random.default_rng(5)
+    half_ramp = 0.5
+    cases = [(0.0, 0.0, 0.0, 0.0), (0.5 * math.pi, 3.0, 0.0, 0.0), (math.pi, -10.0, 1e-3, 0.2), (1e-14, 5.0, 0.0, 0.1),
+             (2.0, 80.0, 0.0, 0.0)]
+    cases += [(rng.uniform(-4, 4), rng.uniform(-30, 30), rng.choice([0.0, rng.uniform(0, 0.05)]),
+               rng.choice([0.0, rng.uniform(0, 2)])) for _ in range(200)]
+    for theta0, r0, swing_theta, swing_r in cases:
+        pending = np.sort(rng.choice(u.size, size=rng.integers(0, 6), replace=False)).astype(np.int64)
+        s0 = v * math.cos(theta0) - u * math.sin(theta0) - r0
+        near = np.abs(s0) - (rho * swing_theta + swing_r) <= half_ramp + 1e-9
+        near[pending] = True
+        visits = np.zeros(u.size, dtype=np.int64)
+        n = kernel_line._pixels_to_visit(theta0, r0, swing_theta, swing_r, half_ramp, u, v, rho, pending,
+                                         len(pending), visits, line["sensor"])
+        assert np.array_equal(visits[:n], np.flatnonzero(near)), (theta0, r0, swing_theta, swing_r)

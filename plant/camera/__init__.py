@@ -78,11 +78,9 @@ Command line::
     python -m plant.camera --speed DEG_PER_S --duration S --out FILE [--seed N] [--plot PNG]
 """
 
+# The public names, re-exported (documented where they are defined: no __all__, so that the API
+# reference does not document them twice).
 from plant.camera.parameters import REFRACTORY_RULES, CameraParameters
 from plant.camera.recording import (PLOT_FRAME_US, RECORD_CHUNK_US, RECORD_SAMPLE_US, main, plot_recording,
                                     record_spinning_disk, spinning_disk_angle_deg, spinning_disk_chunks)
 from plant.camera.sensor import MAX_SEGMENT_DEG, NOISE_BLOCK_US, EventCamera
-
-__all__ = ["CameraParameters", "EventCamera", "record_spinning_disk", "spinning_disk_angle_deg", "main",
-           "NOISE_BLOCK_US", "REFRACTORY_RULES", "MAX_SEGMENT_DEG", "RECORD_SAMPLE_US", "RECORD_CHUNK_US",
-           "PLOT_FRAME_US", "plot_recording", "spinning_disk_chunks"]

@@ -101,7 +101,7 @@ def search_right(a, lo, hi, value):
 
 @njit(cache=True, error_model="numpy")
 def band_range(low, high, delta, start, stop):
-    """A band's swept range for the horizon between ``low`` and ``high`` (rad), as both kernels of a horizon through the centre find it.
+    """A band's swept range for the horizon between ``low`` and ``high`` (rad).
 
     Returns ``(kind, a0, a1)``: the pixels with axial angle in ``[a0, a1]`` (:data:`RANGE_PLAIN`),
     or ``>= a0`` and then ``<= a1 − π`` (:data:`RANGE_WRAP`, in that order), or all

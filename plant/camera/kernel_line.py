@@ -1,30 +1,34 @@
 """Compiled inner loop of the event camera for a horizon that need not cross the image centre.
 
-:mod:`plant.camera.kernel_segments` and :mod:`plant.camera.kernel_one_pass` handle the coaxial rig, whose horizon always crosses the image
-centre: there a pixel's intensity is a function of ``ρ sin(φ − θ)`` and each threshold crossing
-has a closed-form time. A rig whose axes are not collinear (or whose camera shakes) sees the
-horizon as a general line: the pixel at ``(u, v)`` (screen coordinates about the image centre,
-:mod:`plant.camera.scene`) has the signed distance
+:mod:`plant.camera.kernel_segments` and :mod:`plant.camera.kernel_one_pass` handle the coaxial
+rig, whose horizon always crosses the image centre: there a pixel's intensity is a function of
+``ρ sin(φ − θ)`` and each threshold crossing has a closed-form time. A rig whose axes are not
+collinear (or whose camera shakes) sees the horizon as a general line: the pixel at ``(u, v)``
+(screen coordinates about the image centre, :mod:`plant.camera.scene`) has the signed distance
 
     s(t) = −u sin θ(t) + v cos θ(t) − r(t) = ρ sin(φ − θ(t)) − r(t)
 
 from the line of full angle θ at the offset r (px, positive towards the dark side's normal
 ``(−sin θ, cos θ)``). Between two trajectory samples both θ and r are linear in time.
 
-The pixel model is the same, rule for rule, as :func:`plant.camera.kernel_segments.advance` (the drop
-and defer rules, the backlog at a piece's start, an event at ``max(crossing, ready)``), on pieces
-of the segments where ``s`` is monotone: the segment is cut where ``ds/dt = −ρ θ' cos(φ − θ) − r'``
-vanishes (``cos(φ − θ) = −r'/(ρ θ')``, in closed form); on each piece the intensity is monotone and
-the time at which it reaches a level is the root of ``s(t) = s_level``, found by bracketed
-regula falsi (Illinois) to 1e-7 µs. (With ``r' = 0`` the closed form of the coaxial kernel could
-be used; one root finder for both keeps this kernel one code path.)
+The pixel model is the one of :mod:`plant.camera.pixel`, walked over the same pieces as for the
+coaxial rig (:func:`plant.camera.pixel.segment_event`), here pieces of the segments on which
+``s`` is monotone: the segment is cut where ``ds/dt = −ρ θ' cos(φ − θ) − r'`` vanishes
+(``cos(φ − θ) = −r'/(ρ θ')``, in closed form, :func:`plant.camera.pixel.line_source`); on each
+piece the time at which the intensity reaches a level is the root of ``s(t) = s_level``, found
+by a safeguarded Newton search to 1e-7 µs (:func:`plant.camera.pixel.line_crossing`). (With
+``r' = 0`` the closed form of the coaxial kernel could be used; one root finder for both keeps
+this kernel one code path.)
 
 Which pixels are visited: those whose signed distance can reach the edge's ramp during the
 call, ``|s(t0)| − (ρ max|θ − θ0| + max|r − r0|) ≤ w/2`` (since ``|∂s/∂θ| ≤ ρ``), and those with a
-deferred event due. The first are looked for only in a band around the line, a range of columns
-in each row (:func:`_pixels_to_visit`), not among all the sensor's pixels. The events are put in µs-tick order with
-:func:`plant.camera.ordering.sort_by_tick` (ties in pixel order) and then go through the same
-read-out bus with the noise (:func:`plant.camera.readout.finish`).
+deferred event due, looked for only in a band around the line, a range of columns in each row
+(:func:`_pixels_to_visit`). A visited pixel is walked only over the segments in which its
+intensity may reach one of its two levels: the intensity is monotone in ``s``, so where it is
+strictly between them at both ends of the range ``s`` may take, nothing but the intensity changes
+(for the whole call at once where the pixel stays on the ramp). The events are put in µs-tick
+order with :func:`plant.camera.ordering.sort_by_tick` (ties in pixel order) and then go through
+the same read-out bus with the noise (:func:`plant.camera.readout.finish`).
 """
 
 import math
@@ -91,6 +95,8 @@ def advance_line(seg_t, seg_theta, seg_r, rho, phi, u, v, codes, ref, ready, gai
             swing_r = d
     n_visits = _pixels_to_visit(seg_theta[0], seg_r[0], swing_theta, swing_r, half_ramp, u, v, rho, pending,
                                 counters[0], visits, sensor)
+    sin0 = math.sin(theta0)
+    cos0 = math.cos(theta0)
     n_pending = 0
     n_out = 0
     for k in range(n_visits):
@@ -112,6 +118,19 @@ def advance_line(seg_t, seg_theta, seg_r, rho, phi, u, v, codes, ref, ready, gai
         gain_off_i = gain_off[i]
         code = codes[i]
         intensity1 = intensity[i]
+        level_on = ref_i * gain_on_i
+        level_off = ref_i * gain_off_i
+        # A pixel on the ramp for the whole call whose intensity stays strictly between its levels
+        # (the intensity is monotone in s, |s − s0| <= ρ swing_θ + swing_r): no segment changes
+        # anything but its intensity, which ends at the kernel's formula at the call's end.
+        call_reach = rho_i * swing_theta + swing_r + 1e-9
+        s0 = v[i] * cos0 - u[i] * sin0 - r0
+        if (level_off < intensity1 < level_on and abs(s0) + call_reach < half_ramp - 1e-9
+                and line_intensity(s0 - call_reach, ramp_width, dark, bright) < level_on
+                and line_intensity(s0 + call_reach, ramp_width, dark, bright) > level_off):
+            intensity[i] = line_intensity(rho_i * math.sin(phi_i - seg_theta[n_seg]) - seg_r[n_seg], ramp_width, dark,
+                                          bright)
+            continue
         s_start = rho_i * math.sin(phi_i - seg_theta[0]) - seg_r[0]
         for sgm in range(n_seg):
             ta = seg_t[sgm]
@@ -123,11 +142,19 @@ def advance_line(seg_t, seg_theta, seg_r, rho, phi, u, v, codes, ref, ready, gai
                 intensity1 = line_intensity(s_end, ramp_width, dark, bright)
                 s_start = s_end
                 continue
-            # a segment in which the pixel stays off the ramp, with no event due, changes nothing
+            # a segment in which the pixel's intensity stays strictly between its levels changes
+            # nothing but the intensity: none at all off the ramp; on it, the kernel's formula at
+            # the segment's end (what the walk would end with)
             reach = rho_i * abs(seg_theta[sgm + 1] - theta_a) + abs(seg_r[sgm + 1] - r_a)
-            if (abs(s_start) - reach > half_ramp + 1e-9 and ref_i * gain_off_i < intensity1 < ref_i * gain_on_i):
-                s_start = s_end
-                continue
+            if ref_i * gain_off_i < intensity1 < ref_i * gain_on_i:
+                if abs(s_start) - reach > half_ramp + 1e-9:
+                    s_start = s_end
+                    continue
+                if (line_intensity(s_start - reach - 1e-9, ramp_width, dark, bright) < ref_i * gain_on_i
+                        and line_intensity(s_start + reach + 1e-9, ramp_width, dark, bright) > ref_i * gain_off_i):
+                    intensity1 = line_intensity(s_end, ramp_width, dark, bright)
+                    s_start = s_end
+                    continue
             source = line_source(ta, tb, theta_a, seg_theta[sgm + 1], r_a, seg_r[sgm + 1], rho_i, phi_i, s_end,
                                  ramp_width, dark, bright, inverse_span)
             walk = segment_walk(ta, s_start, intensity1, NO_LINE_GEOMETRY)

@@ -41,7 +41,8 @@ import math
 from numba import njit
 
 __all__ = ["intensity_of_distance", "deferred_event", "piece_event", "segment_turns", "next_piece", "polar_geometry",
-           "polar_crossing", "line_distance", "line_crossing", "polar_source", "polar_piece_end", "polar_piece_geometry",
+           "polar_crossing", "line_distance", "line_crossing", "polar_source", "polar_piece_end",
+           "polar_piece_geometry",
            "line_source", "line_piece_end", "line_piece_geometry", "segment_walk", "constant_walk", "walk_end",
            "segment_event", "polar_event", "line_event", "NO_GEOMETRY", "NO_LINE_GEOMETRY"]
 
@@ -285,11 +286,15 @@ def line_distance(t, ta, theta_a, omega, r_a, q, rho, phi):
 
 @njit(inline="always", error_model="numpy")
 def line_crossing(level, t1, t2, geometry):
-    """When the intensity of a monotone piece of a general line reaches ``level`` (Illinois method).
+    """When the intensity of a monotone piece of a general line reaches ``level`` (safeguarded Newton).
 
     ``geometry = (ramp_width, bright, inverse_span, s1, s2, ta, θa, ω, ra, q, ρ, φ)``: the ramp
     and reflectances, the signed distance (px) at ``t1`` and ``t2``, and the segment's line
     (angle ``θa + ω·(t − ta)`` rad, offset ``ra + q·(t − ta)`` px) and pixel (ρ px, φ rad).
+    The root of ``s(t) = s_level`` is bracketed by ``[t1, t2]`` (``s`` is monotone on the piece);
+    the search starts at the secant's root and takes Newton steps with
+    ``ds/dt = −ρ ω cos(φ − θ(t)) − q``, a bisection wherever a step would leave the bracket, which
+    shrinks at every step; it stops once a step, or the bracket, is below :data:`_TIME_TOLERANCE_US`.
     """
     ramp_width, bright, inverse_span, s1, s2, ta, theta_a, omega, r_a, q, rho, phi = geometry
     s_level = ramp_width * ((bright - level) * inverse_span - 0.5)
@@ -300,27 +305,30 @@ def line_crossing(level, t1, t2, geometry):
     if f2 == 0.0 or (f1 > 0.0) == (f2 > 0.0):
         return t2
     lo, hi = t1, t2
-    f_lo, f_hi = f1, f2
-    side = 0
+    f_lo = f1
+    t = (t1 * f2 - t2 * f1) / (f2 - f1)
+    if not (lo < t < hi):
+        t = 0.5 * (lo + hi)
     for _ in range(_MAX_ITERATIONS):
-        if hi - lo <= _TIME_TOLERANCE_US:
-            break
-        t = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
-        if not (lo < t < hi):
-            t = 0.5 * (lo + hi)
-        f = line_distance(t, ta, theta_a, omega, r_a, q, rho, phi) - s_level
+        tau = t - ta
+        psi = phi - (theta_a + omega * tau)
+        f = rho * math.sin(psi) - (r_a + q * tau) - s_level
         if f == 0.0:
             return t
         if (f > 0.0) == (f_lo > 0.0):
             lo, f_lo = t, f
-            if side == -1:
-                f_hi *= 0.5
-            side = -1
         else:
-            hi, f_hi = t, f
-            if side == 1:
-                f_lo *= 0.5
-            side = 1
+            hi = t
+        if hi - lo <= _TIME_TOLERANCE_US:
+            return hi
+        slope = -rho * omega * math.cos(psi) - q
+        step = f / slope if slope != 0.0 else math.inf
+        t_next = t - step
+        if not (lo < t_next < hi):
+            t_next = 0.5 * (lo + hi)
+        elif abs(step) <= _TIME_TOLERANCE_US:
+            return t_next
+        t = t_next
     return hi
 
 

@@ -143,7 +143,8 @@ class EventCamera:
         self._pending = np.zeros(n_pixels, dtype=np.int64)
         self._counters = np.zeros(2, dtype=np.int64)   # pending pixels, segments so far
         log_contrast = math.log(self.scene.bright_reflectance / self.scene.dark_reflectance)
-        self._events_bound = kernel_segments.events_bound_per_pixel_segment(log_contrast, float(min(on.min(), off.min())))
+        self._events_bound = kernel_segments.events_bound_per_pixel_segment(log_contrast,
+                                                                            float(min(on.min(), off.min())))
         self._buffer_t = np.empty(4096, dtype=np.float64)     # event buffers of the segment-by-segment kernel
         self._buffer_pixel = np.empty(4096, dtype=np.int64)
         self._buffer_p = np.empty(4096, dtype=np.int8)
