@@ -52,13 +52,15 @@ def admit(network, namespace=None, host_groups=()):
         listed = "; ".join(f"{f['group']}: {f['value']!r} ({f['message']})" for f in refused)
         raise GenericEngineError(f"compile_network: network {network.name}: the checker finds terms a Loihi "
                                  f"compartment cannot express, which the engine does not run either: {listed}")
+    plastic = [syn for syn in description.synapses if syn.plastic]
+    if plastic:
+        listed = "; ".join(
+            f"{syn.name}: " + ("; ".join(line.strip() for line in (syn.on_pre + "\n" + syn.on_post).splitlines()
+                                        if line.strip() and not line.strip().startswith(("v_post +=", "u_post +=")))
+                               or "its weight is a variable written in the run")
+            for syn in plastic)
+        raise GenericEngineError(f"compile_network: plastic synapses ({listed}); the engine runs static synapses only")
     for syn in description.synapses:
-        if syn.plastic:
-            statements = [line.strip() for line in (syn.on_pre + "\n" + syn.on_post).splitlines()
-                          if line.strip() and not line.strip().startswith(("v_post +=", "u_post +="))]
-            raise GenericEngineError(f"compile_network: synapses {syn.name}: plastic "
-                                     f"({'; '.join(statements) or 'its weight is a variable written in the run'}); "
-                                     "the engine runs static synapses only")
         if syn.on_post.strip():
             raise GenericEngineError(f"compile_network: synapses {syn.name}: on_post {syn.on_post.strip()!r}; the "
                                      "engine runs presynaptic pathways only")

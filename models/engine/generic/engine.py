@@ -131,7 +131,7 @@ class GenericNetwork:
         self.name = network.name
         self.host_groups = set(host_groups)
         self.description = admit(network, namespace, self.host_groups)
-        clocks = {obj.clock.dt_ for obj in network.objects if not isinstance(obj, MONITORS)}
+        clocks = {obj.clock.dt_ for obj in network.objects if not isinstance(obj, MONITORS + (b2.NetworkOperation,))}
         if len(clocks) != 1:
             raise GenericEngineError(f"compile_network: network {network.name}: objects with time steps "
                                      f"{sorted(clocks)} s; the engine runs one time step")
