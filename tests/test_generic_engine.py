@@ -57,7 +57,7 @@ def run_both(network, duration_s, namespace=None, host_groups=(), payload=None, 
     b2.seed(seed)
     network.run(duration_s * b2.second, namespace=namespace or {})
     inputs = {}
-    for name in engine._given:
+    for name in engine.input_names:
         m = monitors[name]
         extra = {v: np.asarray(getattr(m, v)[:]) for v in payload.get(name, [])}
         inputs[name] = (np.asarray(m.i[:]), np.asarray(m.t[:] / b2.second), extra)
@@ -73,7 +73,7 @@ def assert_same_state(network, engine):
     """Every variable the engine computes ends equal to Brian2's, bit for bit."""
     for key in sorted(engine.written):
         owner, variable = key.split(".", 1)
-        if owner in engine._given:
+        if owner in engine.input_names:
             continue  # an input's payload: set by the input, read only at its spikes
         reference = np.asarray(_group(network, owner).variables[variable].get_value(), dtype=np.float64)
         np.testing.assert_array_equal(engine.state(owner, variable), reference, err_msg=key)
@@ -88,7 +88,7 @@ def assert_same_spikes(brian, ours):
 
 def computed_spikes(brian, engine):
     """Spikes of the groups the engine computes (not its inputs)."""
-    return sum(brian[name][0].size for name in brian if name not in engine._given)
+    return sum(brian[name][0].size for name in brian if name not in engine.input_names)
 
 
 ACCEPTED = {"poisson_leaky": ({}, 0.2), "cuba_one_current": ({}, 0.05), "shifted_rest_with_drive": ({}, 0.1),

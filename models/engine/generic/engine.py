@@ -16,6 +16,7 @@ own generator (``seed``; not Brian2's stream of random numbers); a host input gr
 
 import brian2 as b2
 import numpy as np
+from brian2.core.namespace import get_local_namespace
 from brian2.core.variables import ArrayVariable
 from brian2.groups.neurongroup import Resetter, StateUpdater, Thresholder
 
@@ -123,6 +124,11 @@ class GenericNetwork:
         Time step (s).
     group_names : list of str
         Groups whose spikes are recorded (every group with spikes), in table order.
+    input_names : list of str
+        The groups among them whose spikes are inputs (SpikeGeneratorGroup, PoissonGroup, host
+        input groups), in table order.
+    written : set of str
+        ``group.variable`` of every variable the run computes (:meth:`state` reads them).
     step : int
         Next step to compute (Brian2's ``timestep`` of the network when compiled, then on).
     """
@@ -273,6 +279,7 @@ class GenericNetwork:
         self._n_spikes = np.zeros(max(len(groups), 1), dtype=np.int64)
         self._payload = payload
         self._gindex = gindex
+        self.input_names = [name for name in self.group_names if name in self._given]
         self.written = written
 
     # ------------------------------------------------------------------ inputs
@@ -421,7 +428,7 @@ def compile_network(network, namespace=None, host_groups=()):
     ----------
     network : brian2.Network or list of Brian2 objects
     namespace : dict, optional
-        The run namespace (as for ``Network.run``).
+        The run namespace (as for ``Network.run``; default, as there, the caller's names).
     host_groups : iterable of str
         Groups whose spikes the host's network operations set: their spikes become inputs of
         :meth:`GenericNetwork.run`, and the network operations are left out.
@@ -437,4 +444,6 @@ def compile_network(network, namespace=None, host_groups=()):
     """
     if not isinstance(network, b2.Network):
         network = b2.Network(*network) if isinstance(network, (list, tuple)) else network
+    if namespace is None:  # as Network.run: the caller's local and global names
+        namespace = get_local_namespace(level=1)
     return GenericNetwork(network, namespace=namespace, host_groups=host_groups)
