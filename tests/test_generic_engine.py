@@ -241,7 +241,7 @@ def test_the_random_networks_cover_the_forms_they_claim():
                     "default schedule"}
 
 
-def test_a_network_operation_and_a_plastic_synapse_are_refused_by_name():
+def test_a_network_operation_a_plastic_synapse_and_a_self_reading_addition_are_refused_by_name():
     dt = 0.1 * b2.ms
     group = b2.NeuronGroup(3, "dv/dt = -v/(10*ms) : 1", threshold="v > 1", reset="v = 0", method="exact", dt=dt,
                            name="generic_refused_group")
@@ -257,6 +257,12 @@ def test_a_network_operation_and_a_plastic_synapse_are_refused_by_name():
         compile_network(b2.Network(group, source, nudge))
     with pytest.raises(GenericEngineError, match=r"generic_refused_syn: w = w \+ 0.1.*static synapses only"):
         compile_network(b2.Network(group, source, syn))
+    # an addition that reads what it adds to: Brian2 then loops over the events, statement by statement
+    echo = b2.Synapses(source, group, "w : 1 (constant)", on_pre="v_post += w\nv_post += 0.5 * v_post", dt=dt,
+                       name="generic_refused_echo")
+    echo.connect(j="i")
+    with pytest.raises(GenericEngineError, match=r"generic_refused_echo_pre: 'v_post \+= 0.5 \* v_post' writes v_post"):
+        compile_network(b2.Network(group, source, echo))
 
 
 VISION_VARIANTS = {"ruler": {}, "current": {"hough_decay_reading": "current"}, "evidence": {"cleanup_rule": "evidence"}}

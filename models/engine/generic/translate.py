@@ -27,6 +27,7 @@ from brian2.core.functions import Function
 from brian2.core.variables import ArrayVariable, Constant
 from brian2.input.binomial import BinomialFunction
 from brian2.parsing.rendering import NumpyNodeRenderer
+from brian2.utils.stringtools import get_identifiers
 
 from .errors import GenericEngineError
 from .kernel import (F_BOOL, F_INT, I_ABS, I_ACC_ADD, I_ACC_DIV, I_ACC_MUL, I_ACC_SUB, I_ADD, I_AND, I_CEIL, I_CLIP,
@@ -332,6 +333,18 @@ class ProgramBuilder:
 
     def vector_statements(self, statements, conditional=True):
         """Rows for Brian2's vector statements; ``conditional``: honour conditional writes."""
+        if self.domain == "events":
+            # Brian2's NumPy target runs each statement over all events, unless a statement writes
+            # a pre- or postsynaptic variable that it or an earlier one reads: then it loops over
+            # the events, all statements per event. The engine runs the first form only.
+            used = set()
+            indices = self.codeobj.variable_indices
+            for st in statements:
+                used |= {name for name in get_identifiers(st.expr) if indices.get(name, "_idx") != "_idx"}
+                if st.var in used:
+                    self.refuse(f"{st.var} {st.op} {st.expr}", f"writes {st.var}, which this or an earlier statement "
+                                "reads (Brian2 then runs the statements event by event); the engine runs additions "
+                                "that read no variable they write")
         for st in statements:
             value = self._statement_value(st)
             if st.op == ":=":
