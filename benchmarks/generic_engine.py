@@ -1,14 +1,21 @@
-"""Steps per second of the generic compiled engine against Brian2, on one plain Brian2 network.
+"""Steps per second of the generic compiled engine against Brian2, on a plain network and the vision network.
 
-The network is ``cuba_one_current`` of ``tests/brian2_networks.py`` (Brian2's CUBA example with
-one synaptic time constant: 4000 leaky neurons with a decaying current, 2 % recurrent
+The plain network is ``cuba_one_current`` of ``tests/brian2_networks.py`` (Brian2's CUBA example
+with one synaptic time constant: 4000 leaky neurons with a decaying current, 2 % recurrent
 connectivity, 320 k synapses, 5 ms refractory period), written as a Brian2 user writes it and
 accepted by the Loihi checker. Rows: the engine's steps/s, Brian2's on its Cython target (the
 project's default runtime; compiled once before the timing) and on its NumPy target, all in the
 same sitting, and the ratios. Each timing is the best of ``repeats`` runs of the same length
 from the same built network; the engine's first call (the Numba cache load) and Brian2's first
-run (the Cython compile) are left out. The spikes of the timed runs are compared, as the tests
-do, so that the row is about the same computation.
+run (the Cython compile) are left out. The spikes of the timed runs are compared with Brian2's
+NumPy target's, which the engine reproduces operation for operation (the tests); Brian2's Cython
+target computes the exact integrator's expressions in C with its own compiler flags, and on this
+network its spikes part from NumPy's after a few hundred steps (the note says whether they did).
+
+Then the vision network open loop on camera events: the generic engine (the input layer's spikes
+and event counts recorded from the Brian2 run given as its input), the network's own compiled
+kernel (:mod:`models.engine.fast_vision`, which also queues the events and computes the 1 kHz
+average) and Brian2's NumPy target, in the same sitting.
 """
 
 import sys
@@ -17,7 +24,7 @@ from pathlib import Path
 
 __all__ = ["run"]
 
-GOAL = "one compiled engine for any network the checker accepts (issue goal 2): faster than Brian2"
+GOAL = "one compiled engine for any network the checker accepts, faster than Brian2"
 
 
 def _network():
@@ -77,6 +84,62 @@ def _engine_steps_per_s(duration_s, repeats):
     return duration_s / engines[0].dt_s / best, compile_s, spikes
 
 
+def _vision_rows(duration_s):
+    """The vision network open loop: the generic engine, the network's own kernel, Brian2 NumPy."""
+    import brian2 as b2
+    import numpy as np
+
+    from models.brian_setup import configure_brian
+    from models.engine.fast_vision import estimate_angles_fast
+    from models.engine.generic import compile_network
+    from models.vision.hough_snn import SpikingHoughNetwork, estimate_angles_snn
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from horizon_events import constant_speed, rotating_horizon_events
+
+    configure_brian("numpy")
+    width, height = 240, 180
+    events, _, _ = rotating_horizon_events(constant_speed(1200.0, 10.0), duration_s, width, height,
+                                           noise_rate_hz=20e3, seed=1)
+    snn = SpikingHoughNetwork(width, height)
+    engine = compile_network(snn.network)
+    spare = compile_network(SpikingHoughNetwork(width, height).network)
+    monitors = {name: b2.SpikeMonitor(next(o for o in snn.network.objects if o.name == name),
+                                      variables=["event_count"] if name == "hough_input" else [],
+                                      name=f"bench_{name}") for name in engine.group_names}
+    snn.network.add(*monitors.values())
+    snn.network.store("initial")
+    start = time.perf_counter()
+    estimate_angles_snn(events, width, height, network=snn)
+    brian_s = time.perf_counter() - start
+    steps = int(round(float(snn.network.t / b2.second) / engine.dt_s))
+    m = monitors["hough_input"]
+    inputs = {"hough_input": (np.asarray(m.i[:]), np.asarray(m.t[:] / b2.second),
+                              {"event_count": np.asarray(m.event_count[:])})}
+    spare.run(1e-3, inputs=inputs)  # the Numba cache load
+    start = time.perf_counter()
+    out = engine.run(steps * engine.dt_s, inputs=inputs)
+    generic_s = time.perf_counter() - start
+    same = all(np.array_equal(out[name][0], np.asarray(monitors[name].i[:])) for name in engine.group_names)
+    estimate_angles_fast(events[:100], width, height)  # its cache load
+    start = time.perf_counter()
+    estimate_angles_fast(events, width, height)
+    kernel_s = time.perf_counter() - start
+    note = (f"vision network (ruler), open loop, {steps} steps of a 1200 °/s horizon + 20 k noise events/s; "
+            f"spikes of every layer {'equal to' if same else 'DIFFERENT from'} Brian2 NumPy's; generic: the input "
+            "layer's recorded spikes given, the fast kernel: the events fed")
+    return [
+        {"name": "generic engine, vision network", "value": steps / generic_s, "unit": "steps/s", "goal": GOAL,
+         "note": note},
+        {"name": "fast_vision kernel, vision network", "value": steps / kernel_s, "unit": "steps/s",
+         "goal": "reference", "note": "the network's own kernel, same sitting (its feed included)"},
+        {"name": "Brian2 NumPy, vision network", "value": steps / brian_s, "unit": "steps/s", "goal": "reference",
+         "note": "same sitting (its feed included)"},
+        {"name": "generic engine / fast_vision kernel", "value": kernel_s / generic_s, "unit": "×",
+         "goal": "", "note": "what the generality costs"},
+    ]
+
+
 def _same(a, b, dt_s):
     import numpy as np
 
@@ -108,7 +171,7 @@ def run(quick=False):
          "note": "steps/s ratio"},
         {"name": "generic engine / Brian2 NumPy", "value": engine / numpy_rate, "unit": "×", "goal": "> 1",
          "note": "steps/s ratio"},
-    ]
+    ] + _vision_rows(0.05 if quick else 0.2)
 
 
 if __name__ == "__main__":
