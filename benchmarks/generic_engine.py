@@ -120,7 +120,8 @@ def _vision_rows(duration_s):
     start = time.perf_counter()
     out = engine.run(steps * engine.dt_s, inputs=inputs)
     generic_s = time.perf_counter() - start
-    same = all(np.array_equal(out[name][0], np.asarray(monitors[name].i[:])) for name in engine.group_names)
+    same = all(_same(out[name], (np.asarray(monitors[name].i[:]), np.asarray(monitors[name].t[:] / b2.second)),
+                     engine.dt_s) for name in engine.group_names)
     estimate_angles_fast(events[:100], width, height)  # its cache load
     start = time.perf_counter()
     estimate_angles_fast(events, width, height)

@@ -194,6 +194,49 @@ def _unary(op, out, x, m):
 
 
 @njit(cache=True)
+def _with_scalar(op, out, x, value, m, scalar_first):
+    """``x op value`` (``value op x`` when ``scalar_first``) for the common operations; False
+    for the others (then the scalar is spread over a buffer)."""
+    if op == I_ADD:
+        for k in range(m):
+            out[k] = value + x[k] if scalar_first else x[k] + value
+    elif op == I_MUL:
+        for k in range(m):
+            out[k] = value * x[k] if scalar_first else x[k] * value
+    elif op == I_SUB:
+        if scalar_first:
+            for k in range(m):
+                out[k] = value - x[k]
+        else:
+            for k in range(m):
+                out[k] = x[k] - value
+    elif op == I_DIV:
+        if scalar_first:
+            for k in range(m):
+                out[k] = value / x[k]
+        else:
+            for k in range(m):
+                out[k] = x[k] / value
+    elif op == I_GT or op == I_LT:
+        if (op == I_GT) != scalar_first:  # x > value
+            for k in range(m):
+                out[k] = 1.0 if x[k] > value else 0.0
+        else:  # x < value
+            for k in range(m):
+                out[k] = 1.0 if x[k] < value else 0.0
+    elif op == I_GE or op == I_LE:
+        if (op == I_GE) != scalar_first:  # x >= value
+            for k in range(m):
+                out[k] = 1.0 if x[k] >= value else 0.0
+        else:  # x <= value
+            for k in range(m):
+                out[k] = 1.0 if x[k] <= value else 0.0
+    else:
+        return False
+    return True
+
+
+@njit(cache=True)
 def _program(start, stop, code, m, index, contiguous, mem, regs, pre, post, ext, ext_row, bufs):
     """Run program rows ``start..stop`` over ``m`` elements whose indices are ``index[:m]``
     (``contiguous``: the indices are 0..m-1)."""
@@ -208,8 +251,14 @@ def _program(start, stop, code, m, index, contiguous, mem, regs, pre, post, ext,
             cond = regs[c, :m] if kc >= 0 else bufs[2, :m]
             _store(op, dst, ka, a, m, index, mem, pre, post, value, cond, kc >= 0)
             continue
-        x = _fetch(ka, a, m, index, contiguous, mem, regs, pre, post, ext, ext_row, bufs[0])
         out = regs[dst, :m]
+        if (ka == K_SCALAR) != (kb == K_SCALAR) and op >= I_ADD and op <= I_NE:
+            first = ka == K_SCALAR
+            y = _fetch(ka if not first else kb, a if not first else b, m, index, contiguous, mem, regs, pre, post, ext,
+                       ext_row, bufs[0])
+            if _with_scalar(op, out, y, mem[a] if first else mem[b], m, first):
+                continue
+        x = _fetch(ka, a, m, index, contiguous, mem, regs, pre, post, ext, ext_row, bufs[0])
         if op == I_SELECT:
             y = _fetch(kb, b, m, index, contiguous, mem, regs, pre, post, ext, ext_row, bufs[1])
             z = _fetch(kc, c, m, index, contiguous, mem, regs, pre, post, ext, ext_row, bufs[2])
