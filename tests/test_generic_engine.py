@@ -343,3 +343,26 @@ def test_a_run_in_pieces_gives_the_spikes_of_one_run():
         np.testing.assert_array_equal(np.concatenate([first[name][0], second[name][0]]), one[name][0])
         np.testing.assert_array_equal(np.concatenate([first[name][1], second[name][1]]), one[name][1])
     assert sum(one[name][0].size for name in one) > 0
+
+
+def test_the_engines_own_poisson_draws_have_the_groups_rates_and_follow_the_seed():
+    """Without recorded inputs a PoissonGroup's spikes are the engine's own draws (not Brian2's
+    stream): 100 sources at 20 Hz for 1 s give 2000 spikes within 4 standard deviations (±179)."""
+    runs = []
+    for seed in (0, 0, 1):
+        built, namespace = _run_builder(brian2_networks.poisson_leaky, "poisson_leaky", {})
+        engine = compile_network(built, namespace=namespace)
+        out = engine.run(1.0, seed=seed)
+        (source,) = [name for name in out if name.startswith("poissongroup")]  # Brian2 numbers the names
+        runs.append(out[source][0] * 100_000 + np.round(out[source][1] / engine.dt_s).astype(np.int64))
+    assert abs(runs[0].size - 2000) < 4 * np.sqrt(2000)
+    np.testing.assert_array_equal(runs[0], runs[1])
+    assert runs[0].size != runs[2].size or np.any(runs[0] != runs[2])
+
+
+def test_the_engine_error_is_a_model_error_and_a_value_error():
+    from models.errors import ModelError
+
+    assert issubclass(GenericEngineError, ModelError) and issubclass(GenericEngineError, ValueError)
+    with pytest.raises(GenericEngineError, match=r"GenericNetwork.run.duration_s: 0.00015 s is not a whole number"):
+        compile_network(random_network(1)).run(0.00015)
