@@ -164,8 +164,9 @@ def run(quick=False):
          "note": note + f"; compile_network {compile_s:.2f} s"},
         {"name": "Brian2 Cython, same network", "value": cython, "unit": "steps/s", "goal": "reference",
          "note": "same sitting, compiled before the timing; its spikes "
-                 + ("equal NumPy's" if cython_same else f"differ from NumPy's ({theirs[0].size} vs "
-                                                          f"{theirs_numpy[0].size}: C arithmetic of the exact integrator)")},
+                 + ("equal NumPy's" if cython_same else
+                    f"differ from NumPy's ({theirs[0].size} vs {theirs_numpy[0].size}: C arithmetic of the exact "
+                    "integrator)")},
         {"name": "Brian2 NumPy, same network", "value": numpy_rate, "unit": "steps/s", "goal": "reference",
          "note": "same sitting, one run"},
         {"name": "generic engine / Brian2 Cython", "value": engine / cython, "unit": "×", "goal": "> 1",

@@ -2,11 +2,13 @@
 
 Brian2 stays the definition of a network; this package runs it on one Numba kernel
 (:mod:`~models.engine.generic.kernel`, compiled once for every network) instead of a kernel per
-network. :func:`~models.engine.generic.engine.compile_network` admits the network (:mod:`~models.engine.generic.admission`: the
-checker's reading, plus the objects the engine executes), translates Brian2's own statements of
-each object (:mod:`~models.engine.generic.translate`) and returns a
-:class:`~models.engine.generic.engine.GenericNetwork`, whose ``run`` returns every group's spikes,
-equal spike for spike to Brian2's NumPy target on the same input (``tests/test_generic_engine.py``).
+network. :func:`~models.engine.generic.engine.compile_network` admits the network
+(:mod:`~models.engine.generic.admission`: the checker's reading, plus the objects the engine
+executes), translates Brian2's own statements of each object
+(:mod:`~models.engine.generic.translate`) and returns a
+:class:`~models.engine.generic.engine.GenericNetwork`, whose ``run`` returns every group's
+spikes, equal spike for spike to Brian2's NumPy target on the same input
+(``tests/test_generic_engine.py``).
 
 Use::
 

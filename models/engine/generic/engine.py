@@ -24,9 +24,8 @@ from loihi_constraints.compartment import declared_input, parameters_of
 
 from .admission import MONITORS, admit
 from .errors import GenericEngineError
-from .kernel import (G_OFFSET, G_RECORD, G_SIZE, K_EXT, OP_GIVEN, OP_PATHWAY, OP_PROGRAM, OP_RESET, OP_THRESHOLD,
-                     P_CAP, P_NBINS, P_NSYN, P_PTRBASE, P_QBASE, P_QNBASE, P_SOURCE, P_SYNBASE, S_COND, S_GROUP,
-                     S_LASTSPIKE, S_NOTREF, S_OP, S_PATHWAY, S_START, S_STOP, run_steps)
+from .kernel import (G_SIZE, K_EXT, OP_GIVEN, OP_PATHWAY, OP_PROGRAM, OP_RESET, OP_THRESHOLD, P_NSYN, S_COND,
+                     S_LASTSPIKE, S_NOTREF, S_PATHWAY, S_START, S_STOP, run_steps)
 from .translate import Memory, ProgramBuilder, code_statements, variable_key
 
 __all__ = ["GenericNetwork", "compile_network"]
@@ -215,6 +214,7 @@ class GenericNetwork:
             post_all.append(post)
             delay_all.append(np.ascontiguousarray(steps, dtype=np.int64))
             n_bins = int(steps.max()) + 1 if n_syn else 1
+            # columns P_SOURCE, P_NSYN, P_SYNBASE, P_PTRBASE, P_QBASE, P_NBINS, P_CAP, P_QNBASE of the kernel
             ptab.append([gindex[p.group.name], n_syn, syn_base, ptr_base, q_base, n_bins, max(n_syn, 1), qn_base])
             pathways.append(p)
             p.pathway_index = len(pathways) - 1
@@ -235,6 +235,7 @@ class GenericNetwork:
         n_regs = 1
         width = max([len(g) for g in groups] + [int(r[P_NSYN]) for r in ptab] + [1])
         for p in plans:
+            # columns S_OP, S_START, S_STOP, S_GROUP, S_PATHWAY, S_COND, S_LASTSPIKE, S_NOTREF of the kernel
             row = [p.op, 0, 0, gindex.get(getattr(p.group, "name", ""), -1), -1, -1, -1, -1]
             if p.op == OP_GIVEN:
                 self._given[p.group.name] = p.group

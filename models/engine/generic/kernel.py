@@ -280,7 +280,8 @@ def _program(start, stop, code, m, index, contiguous, mem, regs, pre, post, ext,
 def run_steps(n0, n1, s0, dt, sched, code, mem, regs, arange, gtab, spikes, n_spikes, ptab, ptr, syn_of, delay, pre,
               post, queue, queue_n, queue_now, given_ptr, given_idx, given_store, given_values, ext, ext_bases,
               out_index, out_step, out_group, out_n, reserve):
-    """Run steps ``n0..n1-1`` of a run that began at step ``s0``; returns the first step not run (< n1 when the spike record is full)."""
+    """Run steps ``n0..n1-1`` of a run that began at step ``s0``; returns the first step not run
+    (< n1 when the spike record is full)."""
     empty = np.zeros(1, dtype=np.int64)
     bufs = np.zeros((3, regs.shape[1]))
     for n in range(n0, n1):
@@ -294,15 +295,15 @@ def run_steps(n0, n1, s0, dt, sched, code, mem, regs, arange, gtab, spikes, n_sp
             if op == OP_PROGRAM:
                 size = gtab[g, G_SIZE]
                 row = (n - s0) * size if ext_bases[s] >= 0 else 0
-                _program(sched[s, S_START], sched[s, S_STOP], code, size, arange, True, mem, regs, empty, empty, ext, row,
-                         bufs)
+                _program(sched[s, S_START], sched[s, S_STOP], code, size, arange, True, mem, regs, empty, empty, ext,
+                         row, bufs)
             elif op == OP_THRESHOLD or op == OP_GIVEN:
                 off = gtab[g, G_OFFSET]
                 size = gtab[g, G_SIZE]
                 count = 0
                 if op == OP_THRESHOLD:
-                    _program(sched[s, S_START], sched[s, S_STOP], code, size, arange, True, mem, regs, empty, empty, ext,
-                             0, bufs)
+                    _program(sched[s, S_START], sched[s, S_STOP], code, size, arange, True, mem, regs, empty,
+                             empty, ext, 0, bufs)
                     cond = sched[s, S_COND]
                     for k in range(size):
                         if regs[cond, k] != 0.0:

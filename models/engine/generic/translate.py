@@ -32,7 +32,7 @@ from brian2.utils.stringtools import get_identifiers
 from .errors import GenericEngineError
 from .kernel import (F_BOOL, F_INT, I_ABS, I_ACC_ADD, I_ACC_DIV, I_ACC_MUL, I_ACC_SUB, I_ADD, I_AND, I_CEIL, I_CLIP,
                      I_DIV, I_EQ, I_EXP, I_FLOOR, I_FLOORDIV, I_GE, I_GT, I_LE, I_LOG, I_LT, I_MOD, I_MOV, I_MUL, I_NE,
-                     I_NEG, I_NOT, I_OR, I_POW, I_SELECT, I_SQRT, I_STORE, I_SUB, I_TIMESTEP, I_TRUNC, K_EXT, K_MAIN,
+                     I_NEG, I_NOT, I_OR, I_POW, I_SELECT, I_SQRT, I_STORE, I_SUB, I_TIMESTEP, I_TRUNC, K_MAIN,
                      K_POST, K_PRE, K_REG, K_SCALAR, STEP_CELL, T_CELL)
 
 __all__ = ["Memory", "Const", "Live", "ProgramBuilder", "code_statements", "variable_key"]
