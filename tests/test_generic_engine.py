@@ -7,8 +7,8 @@ reproduced by a twin of it on a counter group run with the same seed. Every spik
 of every group must be equal. The networks: the plain Brian2 networks of tests/brian2_networks.py
 that the checker accepts (the others must be refused, naming the object and the term), 24 seeded
 random LIF networks of the checker's kind, the project's vision network (open loop, three
-clean-up / decay variants) and the spiking PD controller (without its plasticity; with it,
-refused by name).
+clean-up / decay variants) and the spiking PD controller (with and without its plasticity:
+spikes and weights).
 """
 
 import brian2 as b2
@@ -241,13 +241,11 @@ def test_the_random_networks_cover_the_forms_they_claim():
                     "default schedule"}
 
 
-def test_a_network_operation_a_plastic_synapse_and_a_self_reading_addition_are_refused_by_name():
+def test_a_network_operation_is_refused_by_name():
     dt = 0.1 * b2.ms
     group = b2.NeuronGroup(3, "dv/dt = -v/(10*ms) : 1", threshold="v > 1", reset="v = 0", method="exact", dt=dt,
                            name="generic_refused_group")
     source = b2.SpikeGeneratorGroup(3, [0, 1], [1, 2] * b2.ms, dt=dt, name="generic_refused_source")
-    syn = b2.Synapses(source, group, "w : 1", on_pre="v_post += w\nw = w + 0.1", dt=dt, name="generic_refused_syn")
-    syn.connect(j="i")
 
     @b2.network_operation(dt=dt, name="generic_refused_operation")
     def nudge():
@@ -255,14 +253,33 @@ def test_a_network_operation_a_plastic_synapse_and_a_self_reading_addition_are_r
 
     with pytest.raises(GenericEngineError, match=r"generic_refused_operation.*host code"):
         compile_network(b2.Network(group, source, nudge))
-    with pytest.raises(GenericEngineError, match=r"generic_refused_syn: w = w \+ 0.1.*static synapses only"):
-        compile_network(b2.Network(group, source, syn))
-    # an addition that reads what it adds to: Brian2 then loops over the events, statement by statement
-    echo = b2.Synapses(source, group, "w : 1 (constant)", on_pre="v_post += w\nv_post += 0.5 * v_post", dt=dt,
-                       name="generic_refused_echo")
-    echo.connect(j="i")
-    with pytest.raises(GenericEngineError, match=r"generic_refused_echo_pre: 'v_post \+= 0.5 \* v_post' writes v_post"):
-        compile_network(b2.Network(group, source, echo))
+
+
+def test_on_pre_plasticity_and_a_self_reading_addition_run_as_brian2_runs_them():
+    """A weight that grows with every spike (statement by statement over the events), and an
+    addition that reads what it adds to (Brian2 then loops event by event): spikes, weights and
+    voltages equal Brian2's."""
+    dt = 0.1 * b2.ms
+    rng = np.random.default_rng(4)
+    group = b2.NeuronGroup(6, "dv/dt = -v/(10*ms) : 1", threshold="v > 1", reset="v = 0", method="exact", dt=dt,
+                           name="generic_plastic_group")
+    flat = rng.choice(8 * 400, size=300, replace=False)
+    source = b2.SpikeGeneratorGroup(8, flat % 8, (flat // 8) * dt, dt=dt, name="generic_plastic_source")
+    grow = b2.Synapses(source, group, "w : 1", on_pre="v_post += w\nw = clip(w + 0.01, 0, 0.5)", dt=dt,
+                       name="generic_plastic_grow")
+    grow.connect(p=0.5)
+    grow.w = rng.uniform(0.0, 0.3, len(grow))
+    echo = b2.Synapses(source, group, "u : 1 (constant)", on_pre="v_post += u\nv_post += 0.05 * v_post", dt=dt,
+                       name="generic_plastic_echo")
+    echo.connect(p=0.3)
+    echo.u = rng.uniform(0.0, 0.2, len(echo))
+    network = b2.Network(group, source, grow, echo)
+    initial = np.asarray(grow.w[:]).copy()
+    brian, ours, engine = run_both(network, 0.04)
+    assert_same_spikes(brian, ours)
+    assert computed_spikes(brian, engine) > 10
+    np.testing.assert_array_equal(engine.state("generic_plastic_grow", "w"), np.asarray(grow.w[:]))
+    assert np.any(np.asarray(grow.w[:]) != initial)
 
 
 VISION_VARIANTS = {"ruler": {}, "current": {"hough_decay_reading": "current"}, "evidence": {"cleanup_rule": "evidence"}}
@@ -310,13 +327,17 @@ def _controller(adaptive):
     return controller
 
 
-def test_the_adaptive_controller_is_refused_naming_its_plastic_synapses():
+def test_the_adaptive_controller_equals_brian2_spike_for_spike_and_weight_for_weight():
+    """The third-factor rule (``w = clip(w ± reward_post, lo, hi)``, then ``reward_post = 0``) and
+    the reward channel (``reward_post = 1``) are on_pre statements: they run as Brian2 runs them."""
     controller = _controller(adaptive=True)
-    with pytest.raises(GenericEngineError) as caught:
-        compile_network(controller.network, host_groups=("ctrl_error", "ctrl_rate"))
-    message = str(caught.value)
-    assert "ctrl_ff_plus_b: w = clip(w + reward_plus_post, 0, 180.0)" in message
-    assert "ctrl_ff_minus_b: w = clip(w - reward_minus_post, -180.0, 0)" in message
+    brian, ours, engine = run_both(controller.network, 0.2, host_groups=("ctrl_error", "ctrl_rate"))
+    assert_same_spikes(brian, ours)
+    assert brian["ctrl_r_plus"][0].size > 0  # R+ rewarded (R- not within these 0.2 s)
+    for name in ("ctrl_ff_plus_b", "ctrl_ff_minus_b"):
+        weights = np.asarray(controller.synapses[name.replace("ctrl_", "")].w[:])
+        np.testing.assert_array_equal(engine.state(name, "w"), weights)
+    assert np.all(np.asarray(controller.synapses["ff_plus_b"].w[:]) > 0)  # the rule changed them
 
 
 def test_the_controller_without_plasticity_equals_brian2_on_host_driven_input():

@@ -4,13 +4,14 @@ A network is admitted when the Loihi checker's reader (:func:`loihi_constraints.
 finds nothing inexpressible in it (every group a compartment: leak, current, bias, threshold,
 reset, refractory period; every synapse an addition to the voltage or the current), and when
 every object is one the engine executes: groups and their state updaters, thresholds and resets;
-synaptic ``on_pre`` pathways with their delays; PoissonInput; SpikeGeneratorGroup, PoissonGroup
+synaptic ``on_pre`` pathways with their delays (static, or plastic through ``on_pre`` statements
+alone, as the controller's third-factor rule); PoissonInput; SpikeGeneratorGroup, PoissonGroup
 and host input groups (their spikes are inputs); monitors (the engine records every group's
 spikes itself); a :func:`loihi_constraints.compartment.lif_group`'s own current decay.
 
 Everything else is refused by name (:class:`~models.engine.generic.errors.GenericEngineError`):
 the checker's inexpressible terms (a conductance, an exponential term, a subtractive reset, two
-current time constants, a run_regularly), plastic synapses, ``on_post`` pathways, summed
+current time constants, a run_regularly), ``on_post`` pathways and synaptic traces (STDP), summed
 variables, custom events, network operations, objects on other clocks.
 """
 
@@ -52,18 +53,24 @@ def admit(network, namespace=None, host_groups=()):
         listed = "; ".join(f"{f['group']}: {f['value']!r} ({f['message']})" for f in refused)
         raise GenericEngineError(f"compile_network: network {network.name}: the checker finds terms a Loihi "
                                  f"compartment cannot express, which the engine does not run either: {listed}")
-    plastic = [syn for syn in description.synapses if syn.plastic]
-    if plastic:
-        listed = "; ".join(
-            f"{syn.name}: " + ("; ".join(line.strip() for line in (syn.on_pre + "\n" + syn.on_post).splitlines()
-                                        if line.strip() and not line.strip().startswith(("v_post +=", "u_post +=")))
-                               or "its weight is a variable written in the run")
-            for syn in plastic)
-        raise GenericEngineError(f"compile_network: plastic synapses ({listed}); the engine runs static synapses only")
+    objects = {obj.name: obj for obj in network.objects}
+    refused = []
     for syn in description.synapses:
-        if syn.on_post.strip():
-            raise GenericEngineError(f"compile_network: synapses {syn.name}: on_post {syn.on_post.strip()!r}; the "
-                                     "engine runs presynaptic pathways only")
+        obj = objects.get(syn.name)
+        traces = [eq.varname for eq in obj.equations.ordered if eq.type == "differential equation"] + (
+            [eq.varname for eq in obj.event_driven.ordered] if getattr(obj, "event_driven", None) else []) \
+            if obj is not None else []
+        if syn.on_post.strip() or (syn.plastic and traces):
+            refused.append((syn, traces))
+    if refused:
+        listed = "; ".join(
+            f"{syn.name}: " + "; ".join(line.strip() for line in (syn.on_pre + "\n" + syn.on_post).splitlines()
+                                        if line.strip())
+            + (f" (traces {', '.join(traces)})" if traces else "")
+            for syn, traces in refused)
+        raise GenericEngineError(f"compile_network: synapses with a postsynaptic pathway or synaptic traces "
+                                 f"({listed}); the engine runs on_pre statements only (static synapses, and "
+                                 "plasticity written in on_pre alone)")
     hosts = set(host_groups)
     for entry in description.ignored:
         name = entry.split(" ")[0]

@@ -82,7 +82,7 @@ def _plan(network, host_groups):
                                    conditional=False))
         elif isinstance(obj, StateUpdater):
             if isinstance(owner, b2.Synapses):
-                if obj.abstract_code.strip():
+                if obj.abstract_code.strip():  # admission refuses synaptic traces first
                     raise GenericEngineError(f"compile_network: synapses {owner.name}: state equations "
                                              f"{obj.abstract_code.strip()!r}; the engine runs static synapses only")
                 continue
@@ -258,6 +258,8 @@ class GenericNetwork:
                 builder = ProgramBuilder(p.obj.name, p.codeobj, memory, written, domain, external=external)
             builder.scalar_statements(p.statements[0])
             builder.vector_statements(p.statements[1], conditional=p.conditional)
+            if p.op == OP_PATHWAY:
+                row[S_COND] = int(builder.per_event)
             if p.op == OP_THRESHOLD:
                 row[S_COND] = builder.condition()
                 for col, name in ((S_LASTSPIKE, "lastspike"), (S_NOTREF, "not_refractory")):

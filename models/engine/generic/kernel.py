@@ -13,7 +13,7 @@ in Brian2's order (:attr:`brian2.Network.sorted_objects`), each one of:
 - ``OP_PATHWAY``: the spikes of the source's last threshold pushed into the pathway's queue
   (each at its synapses' delays, in spike then synapse order), then the events due now run the
   pathway's program in queue order (additions to a target one after another, as
-  ``numpy.add.at`` adds them);
+  ``numpy.add.at`` adds them), statement by statement or, where Brian2 loops, event by event;
 - ``OP_GIVEN``: the spikes of an input group in this step, from a table given before the run
   (a SpikeGeneratorGroup's own spikes, recorded or drawn Poisson spikes, host spikes), with the
   values of their payload variables.
@@ -358,8 +358,13 @@ def run_steps(n0, n1, s0, dt, sched, code, mem, regs, arange, gtab, spikes, n_sp
                 m = queue_n[qnb + now]
                 if m:
                     start = qb + now * cap
-                    _program(sched[s, S_START], sched[s, S_STOP], code, m, queue[start:start + m], False, mem, regs,
-                             pre, post, ext, 0, bufs)
+                    if sched[s, S_COND]:  # event by event, all statements per event (Brian2's loop)
+                        for e in range(m):
+                            _program(sched[s, S_START], sched[s, S_STOP], code, 1, queue[start + e:start + e + 1],
+                                     False, mem, regs, pre, post, ext, 0, bufs)
+                    else:
+                        _program(sched[s, S_START], sched[s, S_STOP], code, m, queue[start:start + m], False, mem,
+                                 regs, pre, post, ext, 0, bufs)
                 queue_n[qnb + now] = 0
                 queue_now[p] = (now + 1) % nbins
     return n1

@@ -14,8 +14,11 @@ expression tree, in the tree's order.
 
 What it cannot translate it refuses with :class:`~models.engine.generic.errors.GenericEngineError`
 naming the object and the term: a random number (``rand()``, ``randn()``), an unknown function,
-a write to a shared variable, a postsynaptic ``=`` (which event's value would win), a write to a
-synaptic variable (plasticity).
+a write to a shared variable. Synaptic statements run as Brian2's NumPy target runs them: each
+over all events due, or, where a statement writes a pre- or postsynaptic variable that it or an
+earlier statement reads, all statements event by event (``per_event``); a ``=`` on a
+postsynaptic variable that several events write leaves the last event's value, as NumPy's
+indexed assignment does.
 """
 
 import ast
@@ -134,7 +137,7 @@ class ProgramBuilder:
         self.rows = []
         self.n_regs = 0
         self.env = {}
-        self.free = []
+        self.per_event = False
 
     # -------------------------------------------------------------- helpers
     def refuse(self, term, why):
@@ -336,15 +339,13 @@ class ProgramBuilder:
         if self.domain == "events":
             # Brian2's NumPy target runs each statement over all events, unless a statement writes
             # a pre- or postsynaptic variable that it or an earlier one reads: then it loops over
-            # the events, all statements per event. The engine runs the first form only.
+            # the events, all statements per event. The kernel does the same (per_event).
             used = set()
             indices = self.codeobj.variable_indices
             for st in statements:
                 used |= {name for name in get_identifiers(st.expr) if indices.get(name, "_idx") != "_idx"}
                 if st.var in used:
-                    self.refuse(f"{st.var} {st.op} {st.expr}", f"writes {st.var}, which this or an earlier statement "
-                                "reads (Brian2 then runs the statements event by event); the engine runs additions "
-                                "that read no variable they write")
+                    self.per_event = True
         for st in statements:
             value = self._statement_value(st)
             if st.op == ":=":
@@ -359,13 +360,9 @@ class ProgramBuilder:
             kind = self._index_kind(st.var)
             if kind == K_SCALAR or var.scalar:
                 self.refuse(f"{st.var} {st.op} {st.expr}", "writes a shared variable (one value for all neurons)")
-            if self.domain == "events" and kind == K_MAIN:
-                self.refuse(f"{st.var} {st.op} {st.expr}", f"writes the synaptic variable {st.var} during the run "
-                            "(plasticity); the engine runs static synapses only")
-            if self.domain == "events" and st.op == "=":
-                self.refuse(f"{st.var} {st.op} {st.expr}", "sets a postsynaptic variable (not an addition): which "
-                            "event's value wins depends on the order; the engine runs additions only")
             base, _ = self.memory.bases[variable_key(var)]
+            if kind == K_MAIN and self.domain == "events":
+                base -= self.syn_base  # a synaptic variable (plasticity), indexed by global synapse number
             target = (kind, base)
             cond = (-1, 0)
             cw = getattr(var, "conditional_write", None)
