@@ -15,7 +15,8 @@ network its spikes part from NumPy's after a few hundred steps (the note says wh
 Then the vision network open loop on camera events: the generic engine (the input layer's spikes
 and event counts recorded from the Brian2 run given as its input), the network's own compiled
 kernel (:mod:`models.engine.fast_vision`, which also queues the events and computes the 1 kHz
-average) and Brian2's NumPy target, in the same sitting.
+average) and Brian2's NumPy target, in the same sitting; and the adaptive spiking PD controller
+open loop the same way (its own kernel: :mod:`models.engine.fast_controller`).
 """
 
 import sys
@@ -141,6 +142,70 @@ def _vision_rows(duration_s):
     ]
 
 
+def _controller_rows(duration_s):
+    """The adaptive spiking PD controller open loop: generic engine, its own kernel, Brian2 NumPy."""
+    import brian2 as b2
+    import numpy as np
+
+    from models.brian_setup import configure_brian
+    from models.control.controller_snn import SpikingPDController
+    from models.engine.fast_controller import build_fast_controller
+    from models.engine.generic import compile_network
+
+    configure_brian("numpy")
+    rng = np.random.default_rng(0)
+    errors, rates = rng.uniform(-0.5, 0.5, 1000), rng.uniform(-3.0, 3.0, 1000)
+
+    def host_of(controller):
+        tick = [0]
+
+        def host():
+            controller.set_input(errors[tick[0] % 1000], rates[tick[0] % 1000])
+            tick[0] += 1
+
+        return host
+
+    brian = SpikingPDController(adaptive=True, record=False)
+    brian.add_host_operation(host_of(brian))
+    engine = compile_network(brian.network, host_groups=("ctrl_error", "ctrl_rate"))
+    monitors = {name: b2.SpikeMonitor(next(o for o in brian.network.objects if o.name == name), name=f"bench_{name}")
+                for name in engine.group_names}
+    brian.network.add(*monitors.values())
+    start = time.perf_counter()
+    brian.run(duration_s)
+    brian_s = time.perf_counter() - start
+    inputs = {name: (np.asarray(monitors[name].i[:]), np.asarray(monitors[name].t[:] / b2.second))
+              for name in engine.input_names}
+    start = time.perf_counter()
+    out = engine.run(duration_s, inputs=inputs)
+    generic_s = time.perf_counter() - start
+    same = all(_same(out[name], (np.asarray(monitors[name].i[:]), np.asarray(monitors[name].t[:] / b2.second)),
+                     engine.dt_s) for name in engine.group_names) and all(
+        np.array_equal(engine.state(syn.name, "w"), np.asarray(syn.w[:]))
+        for syn in (brian.synapses["ff_plus_b"], brian.synapses["ff_minus_b"]))
+    warm = build_fast_controller(record=False)
+    warm.add_host_operation(host_of(warm))
+    warm.run(0.01)  # its cache load
+    fast = build_fast_controller(record=False)
+    fast.add_host_operation(host_of(fast))
+    start = time.perf_counter()
+    fast.run(duration_s)
+    kernel_s = time.perf_counter() - start
+    steps = int(round(duration_s / engine.dt_s))
+    note = (f"adaptive spiking PD controller, open loop, {steps} steps, random inputs every command period; spikes "
+            f"of every group and the plastic weights {'equal to' if same else 'DIFFERENT from'} Brian2 NumPy's; "
+            "generic: the input groups' recorded spikes given")
+    return [
+        {"name": "generic engine, spiking PD controller", "value": steps / generic_s, "unit": "steps/s",
+         "goal": GOAL, "note": note},
+        {"name": "fast_controller kernel, spiking PD controller", "value": steps / kernel_s, "unit": "steps/s",
+         "goal": "reference", "note": "the network's own kernel, same sitting (its host calls included; its "
+                                      "spikes are compared with Brian2's by tests/test_fast_controller.py, not here)"},
+        {"name": "Brian2 NumPy, spiking PD controller", "value": steps / brian_s, "unit": "steps/s",
+         "goal": "reference", "note": "same sitting (its host calls included)"},
+    ]
+
+
 def _same(a, b, dt_s):
     import numpy as np
 
@@ -173,7 +238,7 @@ def run(quick=False):
          "note": "steps/s ratio"},
         {"name": "generic engine / Brian2 NumPy", "value": engine / numpy_rate, "unit": "×", "goal": "> 1",
          "note": "steps/s ratio"},
-    ] + _vision_rows(0.05 if quick else 0.2)
+    ] + _vision_rows(0.05 if quick else 0.2) + _controller_rows(0.05 if quick else 0.2)
 
 
 if __name__ == "__main__":

@@ -393,7 +393,7 @@ class GenericNetwork:
                 hit = code[lo:hi, col] == K_EXT
                 code[lo:hi, col + 1][hit] += ext_bases[s]
         reserve = int(self._gtab[:, G_SIZE].sum()) if len(self._groups) else 0
-        capacity = max(1024, 4 * reserve)
+        capacity = max(1024, 4 * reserve, min(reserve * n_steps // 8, 1 << 22))
         out_i = np.zeros(capacity, dtype=np.int64)
         out_s, out_g = np.zeros_like(out_i), np.zeros_like(out_i)
         out_n = np.zeros(1, dtype=np.int64)
