@@ -259,7 +259,11 @@ class GenericNetwork:
             builder.scalar_statements(p.statements[0])
             builder.vector_statements(p.statements[1], conditional=p.conditional)
             if p.op == OP_PATHWAY:
-                row[S_COND] = int(builder.per_event)
+                # event by event where Brian2 loops, unless no two synapses share a target and
+                # nothing presynaptic is written: the events are then independent, and running
+                # the statements one after another over all of them gives the same values
+                independent = np.unique(post).size == post.size and not builder.writes_pre
+                row[S_COND] = int(builder.per_event and not independent)
             if p.op == OP_THRESHOLD:
                 row[S_COND] = builder.condition()
                 for col, name in ((S_LASTSPIKE, "lastspike"), (S_NOTREF, "not_refractory")):

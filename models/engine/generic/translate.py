@@ -138,6 +138,7 @@ class ProgramBuilder:
         self.n_regs = 0
         self.env = {}
         self.per_event = False
+        self.writes_pre = False
 
     # -------------------------------------------------------------- helpers
     def refuse(self, term, why):
@@ -361,6 +362,7 @@ class ProgramBuilder:
             if kind == K_SCALAR or var.scalar:
                 self.refuse(f"{st.var} {st.op} {st.expr}", "writes a shared variable (one value for all neurons)")
             base, _ = self.memory.bases[variable_key(var)]
+            self.writes_pre = self.writes_pre or kind == K_PRE
             if kind == K_MAIN and self.domain == "events":
                 base -= self.syn_base  # a synaptic variable (plasticity), indexed by global synapse number
             target = (kind, base)
