@@ -84,7 +84,7 @@ def _plan(network, host_groups):
             if isinstance(owner, b2.Synapses):
                 if obj.abstract_code.strip():  # admission refuses synaptic traces first
                     raise GenericEngineError(f"compile_network: synapses {owner.name}: state equations "
-                                             f"{obj.abstract_code.strip()!r}; the engine runs static synapses only")
+                                             f"{obj.abstract_code.strip()!r}; the engine runs no synaptic equations")
                 continue
             if not _given(owner, host_groups) and obj.abstract_code.strip():
                 plans.append(_Plan(OP_PROGRAM, obj, group=owner, codeobj=_main_codeobj(obj), code=obj.abstract_code))
