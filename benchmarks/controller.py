@@ -13,6 +13,8 @@ codes, in output bins.
 import os
 import time
 
+from benchmarks._timing import best_value, spread, wall_time
+
 __all__ = ["run"]
 
 
@@ -32,9 +34,7 @@ def _open_loop_rtf(duration_s, engine="brian2"):
         tick[0] += 1
 
     controller.add_host_operation(host)
-    start = time.perf_counter()
-    controller.run(duration_s)
-    return (time.perf_counter() - start) / duration_s
+    return wall_time(lambda: controller.run(duration_s)) / duration_s
 
 
 def _grid_error_bins(engine="fast"):
@@ -66,16 +66,6 @@ def _grid_error_bins(engine="fast"):
         if ff == ff_before and abs(p.kp * e + p.kd * r + ff) < p.u_max - p.bin_u:
             worst = max(worst, abs(u - cpu.command(e, r) - ff) / p.bin_u)
     return worst
-
-
-def _best(repeats, function):
-    """(best, all) of ``repeats`` values of ``function()``."""
-    values = [function() for _ in range(repeats)]
-    return min(values), values
-
-
-def _spread(values):
-    return ", ".join(f"{v:.3g}" for v in values)
 
 
 def _closed_loop_rtf(duration_s, engine):
@@ -117,37 +107,35 @@ def run(quick=False):
     rows = []
     load = os.getloadavg()[0]
     # the reference first (its Cython cache warm after the first build), then the kernel
-    start = time.perf_counter()
-    adaptation.build_controller(engine="brian2")
-    brian_build = time.perf_counter() - start
+    brian_build = wall_time(lambda: adaptation.build_controller(engine="brian2"))
     adaptation.build_controller(engine="fast").run(0.002)  # the kernel loaded once
-    fast_build, builds = _best(repeats, lambda: _timed(lambda: adaptation.build_controller(engine="fast")))
+    fast_build, builds = best_value(repeats, lambda: wall_time(lambda: adaptation.build_controller(engine="fast")))
     rows.append({"name": "controller_snn build (compiled kernel)", "value": fast_build, "unit": "s", "goal": "<= 5",
                  "note": f"Brian2 description (NumPy target, nothing compiled) + compile_controller, best of "
-                         f"{repeats} ({_spread(builds)}); the Brian2 runtime's build {brian_build:.2f} s (Cython cache)"})
+                         f"{repeats} ({spread(builds)}); the Brian2 runtime's build {brian_build:.2f} s (Cython cache)"})
     # each Brian2 reference runs once briefly first: its Cython compile (minutes on a cold cache) is
     # not its speed
     _open_loop_rtf(0.002, "brian2")
     brian_open = _open_loop_rtf(brian_duration, "brian2")
-    fast_open, opens = _best(repeats, lambda: _open_loop_rtf(duration, "fast"))
+    fast_open, opens = best_value(repeats, lambda: _open_loop_rtf(duration, "fast"))
     rows.append({"name": "controller_snn open loop RTF, Brian2 runtime", "value": brian_open,
                  "unit": "wall s / sim s", "goal": "reference",
                  "note": f"{brian_duration:g} s simulated, dt 0.25 ms, host sets inputs each 1 ms, Cython"})
     rows.append({"name": "controller_snn open loop RTF (compiled kernel)", "value": fast_open,
                  "unit": "wall s / sim s", "goal": "<= 0.1",
-                 "note": f"{duration:g} s simulated, best of {repeats} ({_spread(opens)}); "
+                 "note": f"{duration:g} s simulated, best of {repeats} ({spread(opens)}); "
                          f"{brian_open / fast_open:.0f}x faster than the Brian2 runtime (same sitting)"})
     adaptation.run_snn_trial(PAPER_EXTRA_MASS_KG, (20.0,), 0.01, engine="brian2")
     brian_closed = adaptation.run_snn_trial(PAPER_EXTRA_MASS_KG, (20.0,), brian_duration, engine="brian2").wall_s
     adaptation.run_snn_trial(PAPER_EXTRA_MASS_KG, (20.0,), 0.01, engine="fast")
-    fast_closed, closed = _best(repeats, lambda: adaptation.run_snn_trial(PAPER_EXTRA_MASS_KG, (20.0,), duration,
+    fast_closed, closed = best_value(repeats, lambda: adaptation.run_snn_trial(PAPER_EXTRA_MASS_KG, (20.0,), duration,
                                                                            engine="fast").wall_s / duration)
     rows.append({"name": "controller_snn closed loop RTF, Brian2 runtime", "value": brian_closed / brian_duration,
                  "unit": "wall s / sim s", "goal": "reference",
                  "note": "with the plant and the encoder, as in python -m models.adaptation --engine brian2"})
     rows.append({"name": "controller_snn closed loop RTF (compiled kernel)", "value": fast_closed,
                  "unit": "wall s / sim s", "goal": "<= 0.1",
-                 "note": f"as python -m models.adaptation; best of {repeats} ({_spread(closed)}); "
+                 "note": f"as python -m models.adaptation; best of {repeats} ({spread(closed)}); "
                          f"{brian_closed / brian_duration / fast_closed:.0f}x faster than the Brian2 runtime"})
     trace = adaptation.run_cpu_trial(PAPER_EXTRA_MASS_KG, (20.0,), duration)
     rows.append({"name": "controller_cpu closed loop RTF", "value": trace.wall_s / duration, "unit": "wall s / sim s",
@@ -156,14 +144,14 @@ def run(quick=False):
     _closed_loop_rtf(0.002, "brian2")
     brian_loop = _closed_loop_rtf(0.3 if quick else 1.0, "brian2")
     _closed_loop_rtf(0.002, "fast")
-    fast_loop, loops = _best(repeats, lambda: _closed_loop_rtf(loop_duration, "fast"))
+    fast_loop, loops = best_value(repeats, lambda: _closed_loop_rtf(loop_duration, "fast"))
     rows.append({"name": "closed loop RTF, spiking vision + spiking PD, Brian2 runtime", "value": brian_loop,
                  "unit": "s/s", "goal": "reference",
                  "note": f"{0.3 if quick else 1.0:g} s at 1200 deg/s, camera and plant included, Cython"})
     rows.append({"name": "closed loop RTF, spiking vision + spiking PD (compiled kernels)", "value": fast_loop,
                  "unit": "s/s", "goal": "<= 0.1",
                  "note": f"{loop_duration:g} s at 1200 deg/s, camera and plant included, best of {repeats} "
-                         f"({_spread(loops)}); {brian_loop / fast_loop:.0f}x faster than the Brian2 runtime"})
+                         f"({spread(loops)}); {brian_loop / fast_loop:.0f}x faster than the Brian2 runtime"})
     if not quick:
         wall, cpu = _table_i()
         rows.append({"name": "Table I in full (python -m models.adaptation), wall", "value": wall, "unit": "s",
@@ -173,12 +161,6 @@ def run(quick=False):
     rows.append({"name": "controller_snn PD vs CPU formula, worst", "value": _grid_error_bins(), "unit": "output bins",
                  "goal": "<= 0.5", "note": "over a grid of the input codes, saturation aside (bin = 20.56 units of u)"})
     return rows
-
-
-def _timed(function):
-    start = time.perf_counter()
-    function()
-    return time.perf_counter() - start
 
 
 if __name__ == "__main__":

@@ -9,22 +9,17 @@ shared data.
 """
 
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks._timing import best_of
 from plant.event_io import read_events, write_events
 from plant.events import make_events
 
 
 def _best_time(function, repeats):
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        best = min(best, time.perf_counter() - start)
-    return best
+    return best_of(repeats, function)[0]
 
 
 def _synthetic(n, seed=0):

@@ -8,8 +8,7 @@ window. It keeps up with the camera when its events per second exceed the camera
 reference first; the compiled engine's goal is 10 M events/s, and its rows give the ratio.
 """
 
-import time
-
+from benchmarks._timing import best_of, spread
 from models.vision.hough_cpu import CpuHoughParameters, run_cpu_estimator
 
 #: The compiled engine's goal (events per second).
@@ -26,18 +25,8 @@ def _record(speed_deg_s, duration_s):
     return events
 
 
-def _best_of(repeats, function):
-    """(best, all) wall times of ``repeats`` calls (s)."""
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return min(times), times
-
-
 def _spread(times):
-    return ", ".join(f"{t * 1e3:.1f}" for t in times) + " ms"
+    return spread(times, 1e3, "ms")
 
 
 def run(quick=False):
@@ -56,8 +45,8 @@ def run(quick=False):
     run_cpu_estimator(_record(300.0, 0.005), 240, 180)  # the compiled kernel loaded once
     for speed in SPEEDS_DEG_S:
         events = _record(speed, duration_s)
-        best, times = _best_of(repeats, lambda: run_cpu_estimator(events, 240, 180, numpy_params, 0, end_us))
-        fast, fast_times = _best_of(repeats + 2, lambda: run_cpu_estimator(events, 240, 180, None, 0, end_us))
+        best, times = best_of(repeats, lambda: run_cpu_estimator(events, 240, 180, numpy_params, 0, end_us))
+        fast, fast_times = best_of(repeats + 2, lambda: run_cpu_estimator(events, 240, 180, None, 0, end_us))
         n_updates = len(run_cpu_estimator(events[:0], 240, 180, None, 0, end_us).t_us)
         camera_rate = len(events) / duration_s
         note = f"{len(events):,} events in {duration_s:g} s at {speed:g} °/s ({camera_rate:.3g} events/s)"
@@ -87,8 +76,8 @@ def _real_recording_rows(repeats):
         return []
     recording = read_events(path)
     events, width, height = recording.events, recording.width, recording.height
-    best, times = _best_of(repeats, lambda: run_cpu_estimator(events, width, height, CpuHoughParameters(engine="numpy")))
-    fast, fast_times = _best_of(repeats + 2, lambda: run_cpu_estimator(events, width, height))
+    best, times = best_of(repeats, lambda: run_cpu_estimator(events, width, height, CpuHoughParameters(engine="numpy")))
+    fast, fast_times = best_of(repeats + 2, lambda: run_cpu_estimator(events, width, height))
     duration_s = recording.duration_us * 1e-6
     note = f"{path.name}: {len(events):,} events in {duration_s:.2f} s, 346×260"
     return [{"name": "hough_cpu events/s, real wheel (NumPy reference)", "value": len(events) / best,

@@ -32,163 +32,26 @@ accumulator bin of its ``r`` (filled the first time a pixel has an event); each 
 rows counted into the ``(angle, r)`` accumulator with :func:`numpy.bincount`; the sliding window
 adds the newest millisecond's votes and subtracts those of the millisecond that leaves it. The
 table takes ``width · height · 180 · 4`` bytes (31 MB for 240×180).
+
+The parameters, the accumulator's geometry, the trace and the error type are shared with the
+compiled engine (:mod:`models.vision.hough_cpu_compiled`) in :mod:`models.vision.hough_cpu_types`;
+they are importable from here under the same names.
 """
 
 from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 
+from models.vision.hough_cpu_compiled import CompiledCpuHoughEstimator
+from models.vision.hough_cpu_types import CPU_ENGINES, CpuHoughError, CpuHoughGeometry, CpuHoughParameters, CpuHoughTrace
 from models.vision.kalman import AngleRateKalman
 from plant.angles import axial_difference, full_difference, wrap_axial
 from plant.events import EVENT_DTYPE
-from models.errors import ModelError
 
-__all__ = ["CpuHoughError", "CpuHoughParameters", "CpuHoughEstimator", "CpuHoughTrace", "run_cpu_estimator",
-           "estimate_angles_cpu", "cpu_estimator", "CPU_ENGINES"]
+# CpuHoughError, CpuHoughParameters, CpuHoughTrace and CPU_ENGINES are importable from here too
+# (models.vision.hough_cpu_types, where the API reference documents them once)
+__all__ = ["CpuHoughEstimator", "cpu_estimator", "run_cpu_estimator", "estimate_angles_cpu"]
 
-#: Engines of the CPU baseline (:attr:`CpuHoughParameters.engine`).
-CPU_ENGINES = ("compiled", "numpy")
-
-
-class CpuHoughError(ModelError, ValueError):
-    """A parameter or an input of the CPU baseline is out of range; the message names the
-    object, the quantity, the value and the limit."""
-
-
-@dataclass(frozen=True)
-class CpuHoughParameters:
-    """Every parameter of the CPU baseline, with its source.
-
-    Attributes
-    ----------
-    window_us : int
-        Sliding window of events voting in the Hough space (µs). 3000 [paper].
-    update_period_us : int
-        Period of the estimate (µs). 1000, i.e. 1 kHz [paper].
-    theta_step_deg : float
-        Angle bin of the accumulator (deg). 1.0 [chosen]: half the spiking network's 2° so the
-        baseline is not handicapped by its grid; the centroid below refines it below one bin.
-    r_step_px : float
-        Distance bin of the accumulator (pixels of the full-resolution sensor). 2.0 [chosen]: a
-        rasterised line spreads its votes over about ±1 px in ``r``; 2 px bins keep one line in
-        one or two bins without merging parallel edges more than 2 px apart.
-    min_peak_votes : int
-        Votes the best bin needs for a measurement. 20 [chosen]: the same 20 coincident events
-        the spiking network needs (Vitale et al.); it rejects sensor noise (a few hundred
-        uncorrelated events per 3 ms put at most a handful in one bin) and needs a line of at
-        least 20 px worth of events in the window.
-    peak_fraction : float
-        The angle is the centroid of the contiguous angle bins whose best count is at least this
-        fraction of the peak, each weighted by its count above that floor. 0.5 [chosen]: at high
-        speed the window holds a wedge of lines (ω·3 ms wide, 4.5° at 1500 °/s) whose votes form
-        a plateau; the plateau's centre is the line at the window's middle, its argmax is
-        anywhere on it. On the simulated camera 0.5 scatters less than 0.25 (0.11° against
-        0.20° at 1500 °/s, 0.24° against 0.43° at 10 °/s).
-    max_peak_halfwidth_deg : float
-        Largest half-width of that plateau (deg). 15 [chosen]: 3 ms at 10,000 °/s; keeps a
-        second line from being merged into the first.
-    inlier_band_px : float
-        Events within this distance of the found line decide its dark side (px). 3.0 [chosen]:
-        the r bin plus a pixel of rasterisation either way.
-    measurement_noise_deg : float
-        Standard deviation of one Hough measurement in the Kalman filter (deg). 0.5 [chosen]:
-        half a bin. Single measurements on the simulated camera scatter less (standard deviation
-        0.07–0.15° from 100 to 1500 °/s once their lag is removed), real edges (fatter, with
-        flicker) more; half a bin errs towards smoothing, and sets the filter's bandwidth below.
-    acceleration_noise_deg2_s3 : float
-        Spectral density of the white angular acceleration of the constant-velocity model
-        (deg²/s³). 1e6 [chosen]: with 0.5° per 1 ms measurement the filter's bandwidth is about
-        (q/(σ²·dt))^(1/4) ≈ 250 rad/s (40 Hz), fast enough for the hand-turned disk and the
-        wheel's spin-up (a few 10⁴ °/s²), slow enough to average the 1 kHz measurements.
-    initial_rate_std_deg_s : float
-        Rate uncertainty when the filter starts (deg/s). 2000 [chosen]: the rig's fastest speeds.
-    gate_deg : float
-        A measurement farther than this from the prediction (and than 3 standard deviations of
-        the innovation) is rejected (deg). 15 [chosen]: ten times the window's blur at 500 °/s;
-        keeps a stray edge from pulling the track.
-    max_consecutive_rejections : int
-        After this many rejected measurements in a row the filter restarts at the measurement.
-        3 [chosen]: 3 ms, one window: the line really is elsewhere.
-    side_min_rate_deg_s : float
-        Polarity decides the dark side only while the line turns faster than this (deg/s), so that
-        the sign of the rate is known. 20 [chosen]: below it too few events arrive in 3 ms for a
-        measurement.
-    side_rate_baseline_us : int
-        Baseline over which the filtered angle's change gives that turning rate (µs). 20,000
-        [chosen]: the 1 ms Kalman rate scatters by ±30 °/s at low speed; over 20 ms the filtered
-        angle's change is good to a few °/s, and a reversal of the hand-turned disk takes longer.
-    side_min_correlation : float
-        Smallest |correlation| between position along the line and polarity that counts as side
-        evidence. 0.3 [chosen]: noise alone gives |r| ≈ 1/√n < 0.1 for n ≥ 100 inliers.
-    side_flip_after : int
-        Consecutive measurements contradicting the current side before the angle turns by 180°.
-        10 [chosen]: when the disk reverses, the polarity flips at once but the filtered rate
-        follows only after about 6 ms (the filter's 40 Hz bandwidth); during that time the
-        evidence is wrong, so a flip needs 10 ms of it. The side matters only when the track is
-        acquired; afterwards it is carried by continuity.
-    still_after_us : int
-        With no measurement for this long, the rate is set to zero and the angle held (µs).
-        5000 [chosen]: a moving edge always makes events, so a silent sensor means a still
-        pattern; on the simulated camera every 1 ms update has a measurement down to 5 °/s, so
-        5 ms without one means the pattern stopped. Until then the filter coasts at its last
-        rate: a disk that stops dead is overshot by rate × 5 ms (5° at 1000 °/s).
-    engine : {"compiled", "numpy"}
-        What executes the estimator. "compiled" [chosen]: the Numba kernel of
-        :mod:`models.vision.hough_cpu_compiled`, the same outputs within floating-point rounding
-        (tested) at 10-100 times the speed; "numpy": :class:`CpuHoughEstimator`, the reference.
-        Chosen by :func:`cpu_estimator` and :func:`run_cpu_estimator`.
-    """
-
-    window_us: int = 3000
-    update_period_us: int = 1000
-    theta_step_deg: float = 1.0
-    r_step_px: float = 2.0
-    min_peak_votes: int = 20
-    peak_fraction: float = 0.5
-    max_peak_halfwidth_deg: float = 15.0
-    inlier_band_px: float = 3.0
-    measurement_noise_deg: float = 0.5
-    acceleration_noise_deg2_s3: float = 1e6
-    initial_rate_std_deg_s: float = 2000.0
-    gate_deg: float = 15.0
-    max_consecutive_rejections: int = 3
-    side_min_rate_deg_s: float = 20.0
-    side_rate_baseline_us: int = 20000
-    side_min_correlation: float = 0.3
-    side_flip_after: int = 10
-    still_after_us: int = 5000
-    engine: str = "compiled"
-
-    def __post_init__(self):
-        positive = (
-            "window_us", "update_period_us", "theta_step_deg", "r_step_px", "min_peak_votes",
-            "max_peak_halfwidth_deg", "inlier_band_px", "measurement_noise_deg",
-            "acceleration_noise_deg2_s3", "initial_rate_std_deg_s", "gate_deg",
-            "max_consecutive_rejections", "side_flip_after", "still_after_us", "side_rate_baseline_us",
-        )
-        for name in positive:
-            value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0:
-                raise CpuHoughError(f"CpuHoughParameters.{name}: must be > 0 (got {value!r})")
-        for name in ("peak_fraction", "side_min_correlation"):
-            value = getattr(self, name)
-            if not 0 < value < 1:
-                raise CpuHoughError(f"CpuHoughParameters.{name}: must be in (0, 1) (got {value!r})")
-        if self.engine not in CPU_ENGINES:
-            raise CpuHoughError(f"CpuHoughParameters.engine: must be one of {', '.join(CPU_ENGINES)} (got {self.engine!r})")
-        if self.side_min_rate_deg_s < 0:
-            raise CpuHoughError(f"CpuHoughParameters.side_min_rate_deg_s: must be >= 0 (got {self.side_min_rate_deg_s!r})")
-        bins = 180.0 / self.theta_step_deg
-        if abs(bins - round(bins)) > 1e-9:
-            raise CpuHoughError(
-                f"CpuHoughParameters.theta_step_deg: must divide 180° into whole bins (got {self.theta_step_deg!r})"
-            )
-        if self.window_us < self.update_period_us:
-            raise CpuHoughError(
-                f"CpuHoughParameters.window_us: must be >= update_period_us = {self.update_period_us} µs "
-                f"(got {self.window_us!r})"
-            )
 
 
 class CpuHoughEstimator:
@@ -218,22 +81,16 @@ class CpuHoughEstimator:
 
     def __init__(self, width=240, height=180, params=None):
         self.params = params if params is not None else CpuHoughParameters()
-        for name, value in (("width", width), ("height", height)):
-            if int(value) != value or value < 1:
-                raise CpuHoughError(f"CpuHoughEstimator.{name}: must be a positive whole number of pixels (got {value!r})")
-        self.width, self.height = int(width), int(height)
         p = self.params
-        self.centre_x = (self.width - 1) / 2.0
-        self.centre_y = (self.height - 1) / 2.0
-        n_theta = int(round(180.0 / p.theta_step_deg))
-        self.theta_deg = -90.0 + p.theta_step_deg * np.arange(n_theta)
-        theta_rad = np.deg2rad(self.theta_deg)
-        self._sin = np.sin(theta_rad).astype(np.float32)
-        self._cos = np.cos(theta_rad).astype(np.float32)
-        self.r_max_px = float(np.hypot(self.width, self.height) / 2.0 + p.r_step_px)
-        self.n_r = int(np.ceil(2 * self.r_max_px / p.r_step_px)) + 1
+        self.geometry = geometry = CpuHoughGeometry.of(width, height, p)
+        self.width, self.height = geometry.width, geometry.height
+        self.centre_x, self.centre_y = geometry.centre_x, geometry.centre_y
+        self.theta_deg = geometry.theta_deg
+        n_theta = len(self.theta_deg)
+        self._sin, self._cos = geometry.sin32, geometry.cos32
+        self.r_max_px, self.n_r = geometry.r_max_px, geometry.n_r
         self._row_offset = (np.arange(n_theta, dtype=np.int64) * self.n_r)[None, :]
-        self._halfwidth_bins = int(round(p.max_peak_halfwidth_deg / p.theta_step_deg))
+        self._halfwidth_bins = geometry.halfwidth_bins
         self._table = np.empty((self.width * self.height, n_theta), dtype=np.int32)
         self._table_filled = np.zeros(self.width * self.height, dtype=bool)
         self.kalman = AngleRateKalman(p.measurement_noise_deg, p.acceleration_noise_deg2_s3, p.initial_rate_std_deg_s)
@@ -378,6 +235,34 @@ class CpuHoughEstimator:
             return None, None
         return kf.angle_deg, kf.rate_deg_s
 
+    def run(self, events, grid, bounds):
+        """Updates at the times ``grid`` with the events ``bounds[k]:bounds[k + 1]`` (a recording).
+
+        Parameters
+        ----------
+        events : numpy.ndarray
+            Events of :data:`plant.events.EVENT_DTYPE`, sorted by ``t``.
+        grid : numpy.ndarray of int64
+            Update times (µs), non-decreasing.
+        bounds : numpy.ndarray of int64
+            ``len(grid) + 1`` indices into ``events``: update ``k`` takes ``events[bounds[k]:bounds[k + 1]]``.
+
+        Returns
+        -------
+        CpuHoughTrace
+            One row per update.
+        """
+        n = len(grid)
+        angle, rate = np.full(n, np.nan), np.full(n, np.nan)
+        fresh, measured = np.zeros(n, dtype=bool), np.full(n, np.nan)
+        for k in range(n):
+            a, w = self.update(events[bounds[k]:bounds[k + 1]], grid[k])
+            if a is not None:
+                angle[k], rate[k] = a, w
+            fresh[k] = self.fresh
+            measured[k] = self.measured_axial_deg
+        return CpuHoughTrace(np.asarray(grid, dtype=np.int64), angle, rate, fresh, measured)
+
     def _add_events(self, events, t_now_us):
         if len(events):
             x = events["x"]
@@ -462,29 +347,6 @@ class CpuHoughEstimator:
         self.fresh = True
 
 
-@dataclass
-class CpuHoughTrace:
-    """The CPU baseline's output over a recording, one row per update (1 kHz).
-
-    Attributes
-    ----------
-    t_us : numpy.ndarray of int64
-        Update times (µs).
-    angle_deg : numpy.ndarray
-        Full angle (deg, (−180, 180]); NaN before the first measurement.
-    rate_deg_s : numpy.ndarray
-        Rate (deg/s); NaN before the first measurement.
-    fresh : numpy.ndarray of bool
-        Whether a new Hough measurement was fused at that update.
-    measured_axial_deg : numpy.ndarray
-        The raw Hough measurement (deg, axial, [−90, 90)); NaN where there was none.
-    """
-
-    t_us: np.ndarray
-    angle_deg: np.ndarray
-    rate_deg_s: np.ndarray
-    fresh: np.ndarray
-    measured_axial_deg: np.ndarray
 
 
 def cpu_estimator(width=240, height=180, params=None):
@@ -493,15 +355,12 @@ def cpu_estimator(width=240, height=180, params=None):
     Returns
     -------
     CpuHoughEstimator or models.vision.hough_cpu_compiled.CompiledCpuHoughEstimator
-        Either: the same ``update(events, t_now_us)``, ``fresh``, ``measured_axial_deg``,
-        ``peak_votes``.
+        Either: the same ``update(events, t_now_us)``, ``run(events, grid, bounds)``, ``fresh``,
+        ``measured_axial_deg``, ``peak_votes``.
     """
     params = params if params is not None else CpuHoughParameters()
-    if params.engine == "compiled":
-        from models.vision.hough_cpu_compiled import CompiledCpuHoughEstimator
-
-        return CompiledCpuHoughEstimator(width, height, params)
-    return CpuHoughEstimator(width, height, params)
+    engine = CompiledCpuHoughEstimator if params.engine == "compiled" else CpuHoughEstimator
+    return engine(width, height, params)
 
 
 def _check_events(events, where):
@@ -539,20 +398,7 @@ def run_cpu_estimator(events, width=240, height=180, params=None, t_start_us=Non
         t_end_us = -(-(int(t[-1]) + 1) // period) * period if len(t) else t_start_us
     grid = np.arange(int(t_start_us) + period, int(t_end_us) + 1, period, dtype=np.int64)
     bounds = np.searchsorted(t, np.concatenate([[int(t_start_us)], grid]), side="left")
-    if estimator.params.engine == "compiled":
-        return estimator.run(events, grid, bounds)
-    n = len(grid)
-    angle = np.full(n, np.nan)
-    rate = np.full(n, np.nan)
-    fresh = np.zeros(n, dtype=bool)
-    measured = np.full(n, np.nan)
-    for k in range(n):
-        a, w = estimator.update(events[bounds[k]:bounds[k + 1]], grid[k])
-        if a is not None:
-            angle[k], rate[k] = a, w
-        fresh[k] = estimator.fresh
-        measured[k] = estimator.measured_axial_deg
-    return CpuHoughTrace(grid, angle, rate, fresh, measured)
+    return estimator.run(events, grid, bounds)
 
 
 def estimate_angles_cpu(events, width=240, height=180, params=None):

@@ -39,7 +39,8 @@ from numba import njit
 
 from plant.angles import wrap_axial_float, wrap_full_float
 
-from models.vision.hough_cpu import CpuHoughError, CpuHoughParameters, CpuHoughTrace
+from models.vision.hough_cpu_types import CpuHoughError, CpuHoughGeometry, CpuHoughParameters, CpuHoughTrace
+from models.vision.kalman import AngleRateKalman
 
 __all__ = ["CompiledCpuHoughEstimator", "run_compiled_estimator"]
 
@@ -409,28 +410,25 @@ class CompiledCpuHoughEstimator:
     """
 
     def __init__(self, width=240, height=180, params=None):
-        from models.vision.hough_cpu import CpuHoughEstimator
-
         self.params = params if params is not None else CpuHoughParameters()
-        # the reference's geometry (and its checks of the sizes); its table is never touched
-        reference = CpuHoughEstimator(width, height, self.params)
-        self.width, self.height = reference.width, reference.height
-        self.theta_deg, self.n_r, self.r_max_px = reference.theta_deg, reference.n_r, reference.r_max_px
+        self.geometry = geometry = CpuHoughGeometry.of(width, height, self.params)  # and the checks of the sizes
+        self.width, self.height = geometry.width, geometry.height
+        self.theta_deg, self.n_r, self.r_max_px = geometry.theta_deg, geometry.n_r, geometry.r_max_px
         p = self.params
         n_theta = len(self.theta_deg)
-        kalman = reference.kalman
+        kalman = AngleRateKalman(p.measurement_noise_deg, p.acceleration_noise_deg2_s3, p.initial_rate_std_deg_s)
         self._ip = np.array([self.width, n_theta, self.n_r, p.min_peak_votes,
-                             int(round(p.max_peak_halfwidth_deg / p.theta_step_deg)), p.window_us,
+                             geometry.halfwidth_bins, p.window_us,
                              p.max_consecutive_rejections, p.side_rate_baseline_us, p.side_flip_after,
                              p.still_after_us], dtype=np.int64)
-        self._fp = np.array([(self.width - 1) / 2.0, (self.height - 1) / 2.0, self.r_max_px, p.r_step_px,
+        self._fp = np.array([geometry.centre_x, geometry.centre_y, self.r_max_px, p.r_step_px,
                              p.theta_step_deg, p.peak_fraction, p.inlier_band_px, kalman.measurement_variance,
                              kalman.acceleration_noise, kalman.initial_rate_variance, p.gate_deg,
                              p.side_min_rate_deg_s, p.side_min_correlation], dtype=np.float64)
         padded = -(-n_theta // _PAD) * _PAD
         self._sin32 = np.zeros(padded, dtype=np.float32)
         self._cos32 = np.zeros(padded, dtype=np.float32)
-        self._sin32[:n_theta], self._cos32[:n_theta] = reference._sin, reference._cos
+        self._sin32[:n_theta], self._cos32[:n_theta] = geometry.sin32, geometry.cos32
         self._row_offset = np.zeros(padded, dtype=np.int32)
         self._row_offset[:n_theta] = np.arange(n_theta) * self.n_r
         n_pixels = self.width * self.height

@@ -1,0 +1,35 @@
+"""The one timing helper of the benchmarks: wall times, the best of a few repeats, their spread.
+
+Benchmarks take the best (smallest) of a few repeats: on a shared machine the other processes
+only ever add time, so the smallest is the closest to the code's own cost; the spread of all
+repeats goes into the row's note so that a reader sees how noisy the sitting was.
+"""
+
+import time
+
+__all__ = ["wall_time", "best_of", "best_value", "spread"]
+
+
+def wall_time(function):
+    """Wall time (s) of one call of ``function()``."""
+    start = time.perf_counter()
+    function()
+    return time.perf_counter() - start
+
+
+def best_of(repeats, function):
+    """``(best, all)`` wall times (s) of ``repeats`` calls of ``function()``."""
+    times = [wall_time(function) for _ in range(repeats)]
+    return min(times), times
+
+
+def best_value(repeats, function):
+    """``(best, all)`` of ``repeats`` values of ``function()`` (a time or a rate it measures itself)."""
+    values = [function() for _ in range(repeats)]
+    return min(values), values
+
+
+def spread(values, scale=1.0, unit="", digits=3):
+    """The values as text, each times ``scale`` to ``digits`` significant digits: ``"1.2, 1.3 ms"``."""
+    text = ", ".join(f"{v * scale:.{digits}g}" for v in values)
+    return f"{text} {unit}" if unit else text
