@@ -1,23 +1,34 @@
-"""Sweeps: closed-loop trials per minute on 1 and 2 Dask workers.
+"""Sweeps: closed-loop trials per minute on 1 and 2 Dask workers, and where the rest goes.
 
 A small sweep of the spiking-vision loop (:data:`N_TRIALS` trials of :data:`TRIAL_S` s, disk
 speeds 600-1200 °/s, one seed each) runs through :func:`models.loop.trials.run_sweep` on a local Dask
 cluster of 1 and then 2 worker processes, on the compiled vision kernel
 (``closed_loop_spec(..., engine="fast")``: runner ``models.engine.fast_vision:closed_loop_trial``), each
-time into a fresh folder (so every trial runs). Trials per minute = trials / wall time of the whole sweep, cluster start and each worker's
-imports and network builds included, as a user sees it.
+time into a fresh folder (so every trial runs) and in a fresh process (as a user starts a
+sweep: imports, the warm-up of :func:`models.loop.trials.warm_up`, the cluster's start and the
+workers' start included). Trials per minute = trials / wall time of the whole sweep.
+
+The reference, measured in the same sitting: 2 workers started as before the warm-up existed
+(spawned workers that import everything and load every kernel themselves, no warm-up). The
+split of each sweep: the sum of its trials' own loop times, divided by the workers, against
+the sweep's wall time; the rest is start-up (imports, warm-up, cluster) and hand-over.
 """
 
+import json
 import os
+import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 #: Trials per sweep [chosen: 6 trials split evenly over 1 or 2 workers, enough that the cluster's
 #: start-up (a few seconds) does not hide the trials' own time]; quick: 2.
 N_TRIALS = 6
 #: Simulated time per trial (s) [chosen: 2 s keeps the benchmark near half a minute]; quick: 0.5 s.
 TRIAL_S = 2.0
+#: The goal of 2 workers over 1 (the issue's).
+SPEED_UP_GOAL = 1.8
 
 
 def _specs(n_trials, trial_s):
@@ -34,33 +45,64 @@ def _specs(n_trials, trial_s):
     return specs
 
 
-def measure(workers, n_trials=N_TRIALS, trial_s=TRIAL_S):
-    """Wall time (s) of a fresh sweep on ``workers`` Dask workers, and the trials' own wall times."""
-    from models.loop.trials import run_sweep
+def measure(workers, n_trials=N_TRIALS, trial_s=TRIAL_S, previous_start=False):
+    """Wall time (s) of a fresh sweep on ``workers`` Dask workers in this process, and the trials' own wall times.
 
+    ``previous_start``: workers spawned, no warm-up (the start-up before :func:`models.loop.trials.warm_up`).
+    """
+    import models.loop.trials as trials
+
+    if previous_start:
+        trials.WORKER_START_METHOD = "spawn"
+        trials.warm_up = lambda specs: 0
     specs = _specs(n_trials, trial_s)
     with tempfile.TemporaryDirectory() as out:
+        results = trials.run_sweep(specs, out, workers=workers, progress=False)
+    return [float(r["summary"]["wall_s"]) for r in results]
+
+
+def _measure_in_child(workers, n_trials, trial_s, previous_start=False):
+    """(sweep wall time from the process's start, trials' loop times): ``measure`` in a fresh process."""
+    root = Path(__file__).resolve().parents[1]
+    code = ("import json, sys\nfrom benchmarks.sweeps import measure\nif __name__ == '__main__':\n"
+            f"    print(json.dumps(measure({workers}, {n_trials}, {trial_s}, {previous_start})))\n")
+    env = dict(os.environ, PYTHONPATH=str(root) + (os.pathsep + os.environ["PYTHONPATH"]
+                                                    if os.environ.get("PYTHONPATH") else ""))
+    with tempfile.TemporaryDirectory() as folder:
+        script = Path(folder) / "sweep_child.py"  # a file: Dask's spawned workers import the main module again
+        script.write_text(code)
         start = time.perf_counter()
-        results = run_sweep(specs, out, workers=workers, progress=False)
+        done = subprocess.run([sys.executable, str(script)], env=env, cwd=root, capture_output=True, text=True)
         wall = time.perf_counter() - start
-    return wall, [float(r["summary"]["wall_s"]) for r in results]
+    if done.returncode != 0:
+        raise RuntimeError(f"the sweep failed (exit {done.returncode}): {done.stderr.strip()[-500:]}")
+    return wall, json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def run(quick=False):
     """Measure; returns benchmark rows (see :mod:`benchmarks`)."""
     n_trials, trial_s = (2, 0.5) if quick else (N_TRIALS, TRIAL_S)
     rows, rates = [], {}
-    for workers in (1, 2):
-        wall, trial_walls = measure(workers, n_trials, trial_s)
-        rates[workers] = n_trials / wall * 60.0
+    _measure_in_child(1, 1, 0.05)  # every kernel in the cache before the first timed sweep
+    cases = ((1, False), (2, False), (2, True))
+    for workers, previous in cases:
+        load = os.getloadavg()[0]
+        wall, trial_walls = _measure_in_child(workers, n_trials, trial_s, previous)
+        rates[workers, previous] = n_trials / wall * 60.0
+        loops = sum(trial_walls) / workers
+        name = f"sweep: trials per minute, {workers} worker{'s' if workers > 1 else ''}"
         rows.append({
-            "name": f"sweep: trials per minute, {workers} worker{'s' if workers > 1 else ''}",
-            "value": rates[workers], "unit": "trials/min", "goal": "",
+            "name": name + (" (reference: spawned workers, no warm-up)" if previous else ""),
+            "value": rates[workers, previous], "unit": "trials/min", "goal": "reference" if previous else "",
             "note": f"{n_trials} spiking-vision trials of {trial_s:g} s on the compiled kernel, Dask local cluster; "
-                    f"sweep {wall:.1f} s, each trial's loop {min(trial_walls):.1f}-{max(trial_walls):.1f} s; "
-                    f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}"})
-    rows.append({"name": "sweep: speed-up of 2 workers over 1", "value": rates[2] / rates[1], "unit": "x",
-                 "goal": "~ 2 on 2 free cores", "note": "ratio of the two rows above (same sitting)"})
+                    f"sweep {wall:.1f} s from the process's start, the trials' loops {loops:.1f} s per worker "
+                    f"({min(trial_walls):.1f}-{max(trial_walls):.1f} s each), start-up and hand-over "
+                    f"{wall - loops:.1f} s; {os.cpu_count()} cores, load average {load:.1f}"})
+    rows.append({"name": "sweep: speed-up of 2 workers over 1", "value": rates[2, False] / rates[1, False], "unit": "x",
+                 "goal": f">= {SPEED_UP_GOAL:g} on 2 free cores",
+                 "note": f"ratio of the first two rows (same sitting); the reference start-up gave "
+                         f"{rates[2, True] / rates[1, False]:.2f}x, the warm-up and forked workers "
+                         f"{rates[2, False] / rates[2, True]:.2f}x its 2-worker rate"})
     return rows
 
 

@@ -21,6 +21,7 @@ import hashlib
 import importlib
 import json
 import os
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -42,6 +43,7 @@ __all__ = [
     "execute_trial",
     "code_version",
     "run_sweep",
+    "warm_up",
     "closed_loop_trial",
     "closed_loop_spec",
 ]
@@ -348,18 +350,70 @@ def _ImportBrianOnWorkers():
     return _import_brian_plugin_class()()
 
 
-def _run_on_dask(missing, out_dir, workers, scheduler, finished):
-    from dask.distributed import Client, LocalCluster, as_completed
+#: Simulated time of a warm-up trial (s) [chosen]: 50 ms, every 1 ms update and 50 µs step of the
+#: loop, the camera's and the estimators' windows (3 ms) filled, every kernel of the trial called.
+WARM_UP_S = 0.05
+#: How local workers are started: ``"fork"`` on Linux [chosen], ``"spawn"`` elsewhere (Dask's
+#: default). A forked worker starts with everything the sweep's process has imported and
+#: compiled (Brian2, Numba's kernels after :func:`warm_up`): 0.2-0.3 s to start two workers
+#: against 4-12 s for spawned ones, which import everything again and load every kernel.
+WORKER_START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
 
-    cluster = None
-    if scheduler is None:
-        n_workers = int(workers) if workers else min(len(missing), os.cpu_count() or 1)
+
+def _warm_up_key(spec):
+    """Trials that call the same kernels: the same runner, vision path and controller."""
+    config = spec.params.get("config", {}) if isinstance(spec.params, dict) else {}
+    return spec.runner, config.get("path"), config.get("controller")
+
+
+def warm_up(specs):
+    """Run each kind of closed-loop trial among ``specs`` for :data:`WARM_UP_S` in this process.
+
+    Every Numba kernel such a trial calls is compiled here once (or loaded from the cache), so
+    that the workers forked from this process afterwards (:data:`WORKER_START_METHOD`) have them
+    in memory, and workers started otherwise load them from the cache instead of compiling the
+    same kernels side by side. The warm-up's results are discarded (nothing is written). Only
+    the runners of :data:`CLOSED_LOOP_RUNNERS` are warmed up; a trial's kind is its runner, path
+    and controller (:func:`_warm_up_key`).
+
+    Returns
+    -------
+    int
+        Warm-up trials run.
+    """
+    kinds = {}
+    for spec in specs:
+        if spec.runner in CLOSED_LOOP_RUNNERS.values():
+            kinds.setdefault(_warm_up_key(spec), spec)
+    for spec in kinds.values():
+        config = dict(spec.params["config"], duration_s=WARM_UP_S)
+        _resolve(spec.runner)(dict(spec.params, config=config, window_s=WARM_UP_S / 2))
+    return len(kinds)
+
+
+def _run_on_dask(missing, out_dir, workers, scheduler, finished):
+    import dask
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        _run_on_client(Client(scheduler), missing, out_dir, finished)
+        return
+    n_workers = int(workers) if workers else min(len(missing), os.cpu_count() or 1)
+    warm_up(missing)  # before the workers start: they fork from here with the kernels in memory
+    # (the setting stays for the cluster's life: a worker restarted after a crash forks too)
+    with dask.config.set({"distributed.worker.multiprocessing-method": WORKER_START_METHOD}):
         # dashboard on a free port (":0"): several sweeps on one machine do not collide on 8787
         cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                                dashboard_address=":0", silence_logs=40)
-        client = Client(cluster)
-    else:
-        client = Client(scheduler)
+        try:
+            _run_on_client(Client(cluster), missing, out_dir, finished)
+        finally:
+            cluster.close()
+
+
+def _run_on_client(client, missing, out_dir, finished):
+    from dask.distributed import as_completed
+
     try:
         client.register_plugin(_ImportBrianOnWorkers(), name="neurodrone-import-brian")
         from dask.distributed import KilledWorker
@@ -390,8 +444,6 @@ def _run_on_dask(missing, out_dir, workers, scheduler, finished):
             finished(result)
     finally:
         client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 # ---------------------------------------------------------------------------------------------
