@@ -18,7 +18,7 @@ import pytest
 
 from horizon_events import constant_speed, rotating_horizon_events
 from models.vision.hough_cpu import CpuHoughEstimator, CpuHoughError, CpuHoughParameters, cpu_estimator, run_cpu_estimator
-from models.vision.hough_cpu_compiled import CompiledCpuHoughEstimator, _pixel_bins
+from models.vision.hough_cpu_compiled import CompiledCpuHoughEstimator, _angle_bins, _exact_inverse
 
 NUMPY = CpuHoughParameters(engine="numpy")
 #: Largest difference allowed between the engines' angles and rates (deg, deg/s): rounding only.
@@ -48,20 +48,24 @@ def test_the_compiled_engine_is_the_default():
         CpuHoughParameters(engine="fortran")
 
 
-def test_every_pixel_votes_into_numpys_bins():
-    reference = CpuHoughEstimator(240, 180, NUMPY)
-    compiled = CompiledCpuHoughEstimator(240, 180)
+@pytest.mark.parametrize("r_step_px", [2.0, 1.5])
+def test_every_pixel_votes_into_numpys_bins(r_step_px):
+    """Every pixel's bin at every angle, by the kernel's arithmetic (the multiplication by the
+    inverse of a power-of-two step, and the division otherwise) against NumPy's table."""
+    params = CpuHoughParameters(r_step_px=r_step_px)
+    reference = CpuHoughEstimator(240, 180, replace(params, engine="numpy"))
+    compiled = CompiledCpuHoughEstimator(240, 180, params)
+    assert (_exact_inverse(r_step_px) != 0) == (r_step_px == 2.0)
     pixels = np.arange(240 * 180)
-    expected = reference._table_rows(pixels)
-    bins = compiled._bins.copy()
-    r_max, r_step = np.float32(compiled.r_max_px), np.float32(compiled.params.r_step_px)
-    got = np.empty_like(expected)
-    for pixel in pixels:
-        dx = np.float32(pixel % 240 - (240 - 1) / 2.0)
-        dy = np.float32(pixel // 240 - (180 - 1) / 2.0)
-        _pixel_bins(dx, dy, bins, compiled._sin32, compiled._cos32, compiled._row_offset, r_max, r_step)
-        got[pixel] = bins[:expected.shape[1]]
-    assert np.array_equal(got, expected)
+    expected = reference._table_rows(pixels) - (np.arange(len(reference.theta_deg)) * reference.n_r)[None, :]
+    dx = (pixels % 240 - (240 - 1) / 2.0).astype(np.float32)
+    dy = (pixels // 240 - (180 - 1) / 2.0).astype(np.float32)
+    r_max, r_step = np.float32(compiled.r_max_px), np.float32(r_step_px)
+    got = np.empty(len(pixels), dtype=np.int32)
+    for k in range(len(compiled.theta_deg)):
+        _angle_bins(len(pixels), dx, dy, compiled._sin32[k], compiled._cos32[k], r_max, r_step,
+                    np.float32(_exact_inverse(r_step_px)), got)
+        assert np.array_equal(got, expected[:, k]), k
 
 
 @pytest.mark.parametrize("speed,angle0", [(300.0, 30.0), (-300.0, 150.0), (1200.0, -120.0), (-2500.0, 10.0)])

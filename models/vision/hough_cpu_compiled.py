@@ -5,19 +5,21 @@ this module executes the same algorithm, update by update, in a Numba function t
 whole state in flat arrays:
 
 - the accumulator holds the same integer votes (integer sums, so the order does not matter):
-  each update's events are counted per pixel, each pixel votes its count into the update's
-  histogram at its bins, computed with the same float32 operations as NumPy's table
-  (``rint((dx·sin θ + dy·cos θ + r_max) / r_step)``, no table: computing a pixel's 180 bins in
-  vector registers costs less than reading its table row from memory); one pass then adds
-  that histogram to the accumulator, subtracts the histogram of the update that leaves the
-  window and takes each angle's maximum (the histograms of the window's updates are kept,
-  as NumPy keeps its vote arrays);
+  each update's events are counted per pixel; then, angle by angle, every pixel's bin at that
+  angle is computed with the same float32 operations as NumPy's table
+  (``rint((dx·sin θ + dy·cos θ + r_max) / r_step)``, vectorised over the pixels, with a
+  multiplication by ``1 / r_step`` where ``r_step`` is a power of two, which is the same
+  quotient bit for bit; no table: computing the bins costs less than reading a table from
+  memory), the pixels' counts are added into the update's histogram row, and the row is slid
+  at once (the leaving update's row subtracted, the row's maximum taken) while it is in the
+  first-level cache (the histograms of the window's updates are kept, as NumPy keeps its vote
+  arrays); the additions into the rows are most of the time (about 2 ns per pixel and angle);
 - the peak, its plateau and the centroid are the same comparisons and the same sums (of
   half-integers, exact in any order);
 - the Kalman filter's predict and update are written out element by element in the order of
   :mod:`models.vision.kalman`'s matrix products, with ``pow`` where Python's ``**`` calls it;
 - the side correlation (Pearson's r between position along the line and polarity over the
-  window's events near the line) sums in event order where NumPy sums pairwise and its BLAS
+  window's events near the line, which one pass finds and keeps) sums in event order where NumPy sums pairwise and its BLAS
   dot product in its own order: the correlation can differ in its last bits, and it is only
   compared with a threshold and its sign taken.
 
@@ -56,7 +58,7 @@ N_FLOAT_STATE = 7
  P_FLIP_AFTER, P_STILL_US) = range(10)
 # --- float parameters ----------------------------------------------------------------------------
 (Q_CENTRE_X, Q_CENTRE_Y, Q_R_MAX, Q_R_STEP, Q_THETA_STEP, Q_PEAK_FRACTION, Q_BAND, Q_MEAS_VAR, Q_ACCEL,
- Q_RATE_VAR, Q_GATE, Q_SIDE_MIN_RATE, Q_SIDE_MIN_CORR) = range(13)
+ Q_RATE_VAR, Q_GATE, Q_SIDE_MIN_RATE, Q_SIDE_MIN_CORR, Q_INVERSE_STEP) = range(14)
 
 #: Outcomes of a kernel call: done, or a buffer to grow (events, chunks, history) before calling again.
 DONE, GROW_EVENTS, GROW_CHUNKS, GROW_HISTORY = 0, 1, 2, 3
@@ -70,49 +72,58 @@ _wrap_axial = njit(nogil=True)(wrap_axial_float)
 #: 2^23: a float32 ``v`` in [0, 2^22) plus it lies in [2^23, 2^24), where float32 numbers are the
 #: integers, so the addition rounds ``v`` to an integer, half to even (IEEE's default rounding),
 #: and subtracting it again is exact: ``(v + 2^23) − 2^23 == rint(v)``, in a form the compiler
-#: vectorises (``tests/test_hough_cpu_compiled.py`` compares every pixel's bins with NumPy's).
+#: vectorises (``tests/test_hough_cpu_compiled.py`` compares every pixel's bin at every angle with NumPy's).
 _ROUNDING_OFFSET = np.float32(2.0 ** 23)
 
 
-#: The angles' arrays are padded to a multiple of this (whole vectors of the bins' computation).
-_PAD = 16
+def _exact_inverse(r_step_px):
+    """``1 / r_step_px`` where multiplying a float32 by it equals dividing by ``r_step_px`` bit
+    for bit (a power of two whose inverse is a normal float32: both are exact scalings), else 0."""
+    mantissa, exponent = math.frexp(float(r_step_px))
+    return 1.0 / r_step_px if mantissa == 0.5 and -126 < 1 - exponent < 127 else 0.0
 
 
 @njit(cache=True, nogil=True)
-def _pixel_bins(dx, dy, bins, sin32, cos32, row_offset, r_max, r_step):
-    """The accumulator bins of a pixel's votes, one per (padded) angle: NumPy's float32
-    operations ``rint((dx·sin θ + dy·cos θ + r_max) / r_step) + k·n_r`` (``r_max`` exceeds every
-    ``|r|``, so the quotient lies in [0, 2^22)), in a loop the compiler vectorises."""
+def _angle_bins(n_pixels, pixel_dx, pixel_dy, sin_k, cos_k, r_max, r_step, inverse_step, out):
+    """The distance bins of pixels' votes at one angle: NumPy's float32 operations
+    ``rint((dx·sin θ + dy·cos θ + r_max) / r_step)`` (``r_max`` exceeds every ``|r|``, so the
+    quotient lies in [0, 2^22)), for the first ``n_pixels`` pixels, in a loop the compiler
+    vectorises over the pixels. Where ``inverse_step`` is not 0 it is ``1 / r_step`` and
+    ``r_step`` a power of two: multiplying by it then gives the quotient bit for bit (both are
+    exact scalings by a power of two) without a division."""
     magic = _ROUNDING_OFFSET
-    for k in range(bins.shape[0]):
-        v = (dx * sin32[k] + dy * cos32[k] + r_max) / r_step
-        bins[k] = np.int32((v + magic) - magic) + row_offset[k]
+    if inverse_step != 0:
+        for t in range(n_pixels):
+            v = (pixel_dx[t] * sin_k + pixel_dy[t] * cos_k + r_max) * inverse_step
+            out[t] = np.int32((v + magic) - magic)
+    else:
+        for t in range(n_pixels):
+            v = (pixel_dx[t] * sin_k + pixel_dy[t] * cos_k + r_max) / r_step
+            out[t] = np.int32((v + magic) - magic)
 
 
 @njit(cache=True, nogil=True)
-def _vote_and_slide(n_pixels, pixel_dx, pixel_dy, pixel_count, acc, hist, new_slot, leaving, n_leaving, profile,
-                    bins, sin32, cos32, row_offset, ip, fp):
+def _vote_and_slide(n_pixels, pixel_dx, pixel_dy, pixel_count, pixel_bin, acc, hist, new_slot, leaving, n_leaving,
+                    profile, sin32, cos32, ip, fp):
     """The new chunk's votes into its histogram (each pixel ``count`` votes per angle, at
-    NumPy's float32 bins ``rint((dx·sin θ + dy·cos θ + r_max) / r_step) + k·n_r``), then
-    ``acc += new − leaving`` (the leaving chunks' histograms are cleared: free slots stay zero)
-    and ``profile`` = each angle's row maximum (row by row: loops the compiler vectorises).
-    ``sin32``, ``cos32``, ``row_offset`` and ``bins`` are padded to whole vectors (``_PAD``);
-    the padding's bins are computed, never voted."""
+    NumPy's float32 bins :func:`_angle_bins`), ``acc += new − leaving`` (the leaving chunks'
+    histograms are cleared: free slots stay zero) and ``profile`` = each angle's row maximum,
+    angle by angle: a row's votes, its sliding and its maximum while it is in the first-level
+    cache (the bins' arithmetic and the row's passes are loops the compiler vectorises)."""
     n_theta, n_r = ip[P_N_THETA], ip[P_N_R]
     r_max, r_step = np.float32(fp[Q_R_MAX]), np.float32(fp[Q_R_STEP])
+    inverse_step = np.float32(fp[Q_INVERSE_STEP])
     new = hist[new_slot]
     for c in range(1, n_leaving):  # more than one chunk leaves only after an irregular update
         old = hist[leaving[c]]
         for i in range(n_theta * n_r):
             acc[i] -= old[i]
         old[:] = 0
-    for t in range(n_pixels):
-        _pixel_bins(pixel_dx[t], pixel_dy[t], bins, sin32, cos32, row_offset, r_max, r_step)
-        d = pixel_count[t]
-        for k in range(n_theta):
-            new[bins[k]] += d
     for k in range(n_theta):
         a, b = acc[k * n_r:(k + 1) * n_r], new[k * n_r:(k + 1) * n_r]
+        _angle_bins(n_pixels, pixel_dx, pixel_dy, sin32[k], cos32[k], r_max, r_step, inverse_step, pixel_bin)
+        for t in range(n_pixels):
+            b[pixel_bin[t]] += pixel_count[t]
         m = np.int32(-2147483647)
         if n_leaving:
             c = hist[leaving[0]][k * n_r:(k + 1) * n_r]
@@ -162,42 +173,43 @@ def _peak(acc, profile, ip, fp):
 
 
 @njit(cache=True, nogil=True)
-def _side_correlation(angle, r_px, ev_x, ev_y, ev_p, first, last, fp):
-    """Pearson's r of position along the line (+d) and polarity, for the window's events near it."""
+def _side_correlation(angle, r_px, ev_x, ev_y, ev_p, first, last, near_along, near_q, fp):
+    """Pearson's r of position along the line (+d) and polarity, for the window's events near it.
+
+    One pass over the window finds the events near the line and keeps their position and
+    polarity (``near_along``, ``near_q``: room for every event of the window); the sums of the
+    second pass run over those alone, in the same (event) order."""
     a = angle * (math.pi / 180.0)
     s, c = math.sin(a), math.cos(a)
     cx, cy, band = np.float32(fp[Q_CENTRE_X]), np.float32(fp[Q_CENTRE_Y]), fp[Q_BAND]
     n = 0
     sum_a, sum_q = 0.0, 0.0
-    along0, q0 = 0.0, 0.0
-    same_a, same_q = True, True
     for e in range(first, last):
         dx = np.float64(np.float32(ev_x[e]) - cx)
         dy = np.float64(np.float32(ev_y[e]) - cy)
         if abs(dx * s + dy * c - r_px) <= band:
             along = dx * c - dy * s
             q = 2.0 * ev_p[e] - 1.0
-            if n == 0:
-                along0, q0 = along, q
-            else:
-                same_a = same_a and along == along0
-                same_q = same_q and q == q0
+            near_along[n], near_q[n] = along, q
             sum_a += along
             sum_q += q
             n += 1
-    if n < 3 or same_a or same_q:
+    if n < 3:
+        return 0.0
+    same_a, same_q = True, True
+    for i in range(1, n):
+        same_a = same_a and near_along[i] == near_along[0]
+        same_q = same_q and near_q[i] == near_q[0]
+    if same_a or same_q:
         return 0.0
     mean_a, mean_q = sum_a / n, sum_q / n
     saa, sqq, saq = 0.0, 0.0, 0.0
-    for e in range(first, last):
-        dx = np.float64(np.float32(ev_x[e]) - cx)
-        dy = np.float64(np.float32(ev_y[e]) - cy)
-        if abs(dx * s + dy * c - r_px) <= band:
-            da = (dx * c - dy * s) - mean_a
-            dq = (2.0 * ev_p[e] - 1.0) - mean_q
-            saa += da * da
-            sqq += dq * dq
-            saq += da * dq
+    for i in range(n):
+        da = near_along[i] - mean_a
+        dq = near_q[i] - mean_q
+        saa += da * da
+        sqq += dq * dq
+        saq += da * dq
     inv = 1.0 / (n - 1)
     r = saq * inv / math.sqrt(saa * inv) / math.sqrt(sqq * inv)
     return min(max(r, -1.0), 1.0)
@@ -257,9 +269,9 @@ def _turning_rate(t_now, s, x, hist_t, hist_a, ip):
 
 
 @njit(cache=True, nogil=True)
-def _fuse(angle, r_peak, t_now, s, x, ev_x, ev_y, ev_p, first, hist_t, hist_a, ip, fp):
+def _fuse(angle, r_peak, t_now, s, x, ev_x, ev_y, ev_p, first, near_along, near_q, hist_t, hist_a, ip, fp):
     """models.vision.hough_cpu.CpuHoughEstimator._fuse."""
-    correlation = _side_correlation(angle, r_peak, ev_x, ev_y, ev_p, first, s[S_EVENT_END], fp)
+    correlation = _side_correlation(angle, r_peak, ev_x, ev_y, ev_p, first, s[S_EVENT_END], near_along, near_q, fp)
     if s[S_INITIALISED] == 0:
         _kalman_reset(x, angle, fp)
         s[S_INITIALISED] = 1
@@ -316,8 +328,8 @@ def _room(n_new, t_now, s, chunk_t, chunk_start, ev_x, hist_t, ip):
 
 
 @njit(cache=True, nogil=True)
-def _update(x_new, y_new, p_new, t_now, s, x, acc, profile, hist, leaving, bins, row_offset, sin32, cos32, delta, touched, pixel_dx, pixel_dy, pixel_count,
-            chunk_t, chunk_start, ev_x, ev_y, ev_p, hist_t, hist_a, ip, fp):
+def _update(x_new, y_new, p_new, t_now, s, x, acc, profile, hist, leaving, sin32, cos32, delta, touched, pixel_dx, pixel_dy,
+            pixel_count, pixel_bin, chunk_t, chunk_start, ev_x, ev_y, ev_p, near_along, near_q, hist_t, hist_a, ip, fp):
     """One update (models.vision.hough_cpu.CpuHoughEstimator.update); the buffers must have room (_room)."""
     width = ip[P_WIDTH]
     n_theta, n_r = ip[P_N_THETA], ip[P_N_R]
@@ -348,8 +360,8 @@ def _update(x_new, y_new, p_new, t_now, s, x, acc, profile, hist, leaving, bins,
         s[S_CHUNK_HEAD] = (head + 1) % ccap
         s[S_CHUNK_COUNT] -= 1
     if n_new or leaving_events:  # otherwise the accumulator, its histograms and the profile stay as they are
-        _vote_and_slide(n_touched, pixel_dx, pixel_dy, pixel_count, acc, hist, tail, leaving, n_leaving, profile,
-                        bins, sin32, cos32, row_offset, ip, fp)
+        _vote_and_slide(n_touched, pixel_dx, pixel_dy, pixel_count, pixel_bin, acc, hist, tail, leaving, n_leaving,
+                        profile, sin32, cos32, ip, fp)
     # the new chunk's events into the window's buffer (compacted to its start when needed)
     if s[S_EVENT_END] + n_new > ev_x.shape[0]:
         first = chunk_start[s[S_CHUNK_HEAD]] if s[S_CHUNK_COUNT] else s[S_EVENT_END]
@@ -375,7 +387,8 @@ def _update(x_new, y_new, p_new, t_now, s, x, acc, profile, hist, leaving, bins,
         _kalman_predict(x, (t_now - s[S_T_LAST]) * 1e-6, fp)
     s[S_HAS_T_LAST], s[S_T_LAST] = 1, t_now
     if found:
-        _fuse(angle, r_peak, t_now, s, x, ev_x, ev_y, ev_p, chunk_start[s[S_CHUNK_HEAD]], hist_t, hist_a, ip, fp)
+        _fuse(angle, r_peak, t_now, s, x, ev_x, ev_y, ev_p, chunk_start[s[S_CHUNK_HEAD]], near_along, near_q, hist_t,
+              hist_a, ip, fp)
     elif (s[S_INITIALISED] and s[S_HAS_T_MEAS] and t_now - s[S_T_MEAS] >= ip[P_STILL_US]
           and x[X_RATE] != 0.0):
         x[X_RATE] = 0.0
@@ -386,15 +399,15 @@ def _update(x_new, y_new, p_new, t_now, s, x, acc, profile, hist, leaving, bins,
 
 @njit(cache=True, nogil=True)
 def _run(k0, xs, ys, ps, bounds, grid, angle_out, rate_out, fresh_out, measured_out, s, x, acc, profile, hist,
-         leaving, bins, row_offset, sin32, cos32, delta, touched, pixel_dx, pixel_dy, pixel_count, chunk_t, chunk_start, ev_x, ev_y, ev_p, hist_t, hist_a, ip, fp):
+         leaving, sin32, cos32, delta, touched, pixel_dx, pixel_dy, pixel_count, pixel_bin, chunk_t, chunk_start, ev_x, ev_y, ev_p, near_along, near_q, hist_t, hist_a, ip, fp):
     """Updates k0, k0 + 1, ... of a recording; returns (next update, DONE or the buffer to grow)."""
     for k in range(k0, grid.shape[0]):
         lo, hi = bounds[k], bounds[k + 1]
         status = _room(hi - lo, grid[k], s, chunk_t, chunk_start, ev_x, hist_t, ip)
         if status != DONE:
             return k, status
-        _update(xs[lo:hi], ys[lo:hi], ps[lo:hi], grid[k], s, x, acc, profile, hist, leaving, bins, row_offset, sin32, cos32,
-                delta, touched, pixel_dx, pixel_dy, pixel_count, chunk_t, chunk_start, ev_x, ev_y, ev_p, hist_t, hist_a, ip, fp)
+        _update(xs[lo:hi], ys[lo:hi], ps[lo:hi], grid[k], s, x, acc, profile, hist, leaving, sin32, cos32,
+                delta, touched, pixel_dx, pixel_dy, pixel_count, pixel_bin, chunk_t, chunk_start, ev_x, ev_y, ev_p, near_along, near_q, hist_t, hist_a, ip, fp)
         if s[S_INITIALISED]:
             angle_out[k], rate_out[k] = x[X_ANGLE], x[X_RATE]
         fresh_out[k] = s[S_FRESH] != 0
@@ -424,15 +437,10 @@ class CompiledCpuHoughEstimator:
         self._fp = np.array([geometry.centre_x, geometry.centre_y, self.r_max_px, p.r_step_px,
                              p.theta_step_deg, p.peak_fraction, p.inlier_band_px, kalman.measurement_variance,
                              kalman.acceleration_noise, kalman.initial_rate_variance, p.gate_deg,
-                             p.side_min_rate_deg_s, p.side_min_correlation], dtype=np.float64)
-        padded = -(-n_theta // _PAD) * _PAD
-        self._sin32 = np.zeros(padded, dtype=np.float32)
-        self._cos32 = np.zeros(padded, dtype=np.float32)
-        self._sin32[:n_theta], self._cos32[:n_theta] = geometry.sin32, geometry.cos32
-        self._row_offset = np.zeros(padded, dtype=np.int32)
-        self._row_offset[:n_theta] = np.arange(n_theta) * self.n_r
+                             p.side_min_rate_deg_s, p.side_min_correlation,
+                             _exact_inverse(p.r_step_px)], dtype=np.float64)
+        self._sin32, self._cos32 = geometry.sin32, geometry.cos32
         n_pixels = self.width * self.height
-        self._bins = np.zeros(padded, dtype=np.int32)
         self._delta = np.zeros(n_pixels, dtype=np.int32)
         self._profile = np.zeros(n_theta, dtype=np.int32)
         self.reset()
@@ -446,6 +454,7 @@ class CompiledCpuHoughEstimator:
         self._pixel_dx = np.zeros(1024, dtype=np.float32)
         self._pixel_dy = np.zeros(1024, dtype=np.float32)
         self._pixel_count = np.zeros(1024, dtype=np.int32)
+        self._pixel_bin = np.zeros(1024, dtype=np.int32)
         chunks = -(-self.params.window_us // self.params.update_period_us) + 2
         self._chunk_t = np.zeros(chunks, dtype=np.int64)
         self._chunk_start = np.zeros(chunks, dtype=np.int64)
@@ -454,6 +463,8 @@ class CompiledCpuHoughEstimator:
         self._ev_x = np.zeros(4096, dtype=np.int32)
         self._ev_y = np.zeros(4096, dtype=np.int32)
         self._ev_p = np.zeros(4096, dtype=np.int8)
+        self._near_along = np.zeros(4096, dtype=np.float64)
+        self._near_q = np.zeros(4096, dtype=np.float64)
         history = self.params.side_rate_baseline_us // self.params.update_period_us + 8
         self._hist_t = np.zeros(history, dtype=np.int64)
         self._hist_a = np.zeros(history, dtype=np.float64)
@@ -473,7 +484,7 @@ class CompiledCpuHoughEstimator:
             s[S_CHUNK_HEAD] = 0
         elif status == GROW_EVENTS:
             size = 2 * len(self._ev_x) + n_new
-            for name in ("_ev_x", "_ev_y", "_ev_p"):
+            for name in ("_ev_x", "_ev_y", "_ev_p", "_near_along", "_near_q"):
                 old = getattr(self, name)
                 new = np.zeros(size, dtype=old.dtype)
                 new[:len(old)] = old
@@ -494,6 +505,7 @@ class CompiledCpuHoughEstimator:
             self._pixel_dx = np.zeros(needed, dtype=np.float32)
             self._pixel_dy = np.zeros(needed, dtype=np.float32)
             self._pixel_count = np.zeros(needed, dtype=np.int32)
+            self._pixel_bin = np.zeros(needed, dtype=np.int32)
 
     def _check(self, xs, ys, where):
         if len(xs) and (xs.min() < 0 or xs.max() >= self.width or ys.min() < 0 or ys.max() >= self.height):
@@ -527,8 +539,8 @@ class CompiledCpuHoughEstimator:
         k = 0
         while k < n:
             k, status = _run(k, xs, ys, ps, bounds, grid, angle, rate, fresh, measured, self._s, self._x, self._acc,
-                             self._profile, self._hist, self._leaving, self._bins, self._row_offset, self._sin32, self._cos32, self._delta,
-                             self._touched, self._pixel_dx, self._pixel_dy, self._pixel_count, self._chunk_t, self._chunk_start, self._ev_x, self._ev_y, self._ev_p,
+                             self._profile, self._hist, self._leaving, self._sin32, self._cos32, self._delta,
+                             self._touched, self._pixel_dx, self._pixel_dy, self._pixel_count, self._pixel_bin, self._chunk_t, self._chunk_start, self._ev_x, self._ev_y, self._ev_p, self._near_along, self._near_q,
                              self._hist_t, self._hist_a, self._ip, self._fp)
             if status != DONE:
                 self._grow(status, int(bounds[k + 1] - bounds[k]))
