@@ -7,7 +7,7 @@ repeats goes into the row's note so that a reader sees how noisy the sitting was
 
 import time
 
-__all__ = ["wall_time", "best_of", "best_value", "spread"]
+__all__ = ["wall_time", "cpu_time", "best_of", "best_cpu_of", "best_value", "spread"]
 
 
 def wall_time(function):
@@ -15,6 +15,20 @@ def wall_time(function):
     start = time.perf_counter()
     function()
     return time.perf_counter() - start
+
+
+def cpu_time(function):
+    """CPU time (s) of this process during one call of ``function()``: what the code itself costs,
+    which other processes on a shared machine inflate less than the wall time."""
+    start = time.process_time()
+    function()
+    return time.process_time() - start
+
+
+def best_cpu_of(repeats, function):
+    """``(best, all)`` CPU times (s) of ``repeats`` calls of ``function()``."""
+    times = [cpu_time(function) for _ in range(repeats)]
+    return min(times), times
 
 
 def best_of(repeats, function):

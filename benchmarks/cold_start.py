@@ -7,8 +7,8 @@ process three times, in one sitting:
    temporary folder, so no other checkout's cache is touched), as on a fresh machine;
 2. warm: the same command again on the caches the cold run left (a fresh output folder);
 3. profiled: on empty caches again, in one process (``--workers 0``) with a listener on Numba's
-   compile events, which gives the compile time of each function (exclusive of the functions it
-   compiles inside it) and the Cython modules Brian2 compiled (files in its cache).
+   compile events, which gives the compile time of each function (CPU time, exclusive of the
+   functions it compiles inside it) and the Cython modules Brian2 compiled (files in its cache).
 
 Rows: the cold and warm wall times (goal: cold <= 30 s on 2 cores), the compile time per
 Numba function (largest first), the total compile time, and the number of Brian2 Cython
@@ -55,7 +55,9 @@ def demo_wall(cache_root, out, extra=()):
 
 
 class _CompileTimes:
-    """Numba ``numba:compile`` listener: seconds per function, each exclusive of the compiles nested in it."""
+    """Numba ``numba:compile`` listener: CPU seconds per function (this process's CPU time, which
+    other processes on a shared machine do not inflate as they do wall time), each exclusive of
+    the compiles nested in it."""
 
     def __init__(self):
         from numba.core import event
@@ -64,11 +66,11 @@ class _CompileTimes:
             def on_start(inner, ev):
                 dispatcher = ev.data["dispatcher"]
                 function = dispatcher.py_func
-                self.stack.append([f"{function.__module__}.{function.__qualname__}", time.perf_counter(), 0.0])
+                self.stack.append([f"{function.__module__}.{function.__qualname__}", time.process_time(), 0.0])
 
             def on_end(inner, ev):
                 name, start, nested = self.stack.pop()
-                spent = time.perf_counter() - start
+                spent = time.process_time() - start
                 self.seconds[name] = self.seconds.get(name, 0.0) + spent - nested
                 self.count[name] = self.count.get(name, 0) + 1
                 if self.stack:
@@ -122,16 +124,16 @@ def run(quick=False):
         profile = compile_profile(Path(tmp) / "profile-caches", Path(tmp) / "out-profile")
     seconds = sorted(profile["seconds"].items(), key=lambda item: -item[1])
     total = sum(s for _, s in seconds)
-    rows.append({"name": "README demo, one process, cold: Numba compile in all", "value": total, "unit": "s",
+    rows.append({"name": "README demo, one process, cold: Numba compile in all (CPU time)", "value": total, "unit": "s",
                  "goal": "", "note": f"{len(seconds)} functions compiled; the run took {profile['wall_s']:.1f} s "
                                      f"(--workers 0); load average {os.getloadavg()[0]:.1f}"})
     for name, spent in seconds[:TOP_FUNCTIONS]:
-        rows.append({"name": f"  compile {name}", "value": spent, "unit": "s", "goal": "",
+        rows.append({"name": f"  compile {name}", "value": spent, "unit": "CPU s", "goal": "",
                      "note": f"{profile['count'][name]} signature(s), exclusive of the functions compiled inside it"})
     rest = seconds[TOP_FUNCTIONS:]
     if rest:
         rows.append({"name": f"  compile, the other {len(rest)} functions", "value": sum(s for _, s in rest),
-                     "unit": "s", "goal": "", "note": ", ".join(name.rsplit(".", 1)[-1] for name, _ in rest)})
+                     "unit": "CPU s", "goal": "", "note": ", ".join(name.rsplit(".", 1)[-1] for name, _ in rest)})
     rows.append({"name": "README demo: Brian2 Cython modules compiled", "value": float(len(profile["cython_modules"])),
                  "unit": "modules", "goal": "0 on the fast engine", "note": "files in the empty Brian2 cache after the run"})
     return rows

@@ -8,7 +8,9 @@ window. It keeps up with the camera when its events per second exceed the camera
 reference first; the compiled engine's goal is 10 M events/s, and its rows give the ratio.
 """
 
-from benchmarks._timing import best_of, spread
+import os
+
+from benchmarks._timing import best_cpu_of, best_of, spread
 from models.vision.hough_cpu import CpuHoughParameters, run_cpu_estimator
 
 #: The compiled engine's goal (events per second).
@@ -47,6 +49,7 @@ def run(quick=False):
         events = _record(speed, duration_s)
         best, times = best_of(repeats, lambda: run_cpu_estimator(events, 240, 180, numpy_params, 0, end_us))
         fast, fast_times = best_of(repeats + 2, lambda: run_cpu_estimator(events, 240, 180, None, 0, end_us))
+        fast_cpu, _ = best_cpu_of(repeats + 2, lambda: run_cpu_estimator(events, 240, 180, None, 0, end_us))
         n_updates = len(run_cpu_estimator(events[:0], 240, 180, None, 0, end_us).t_us)
         camera_rate = len(events) / duration_s
         note = f"{len(events):,} events in {duration_s:g} s at {speed:g} °/s ({camera_rate:.3g} events/s)"
@@ -56,7 +59,8 @@ def run(quick=False):
         rows.append({"name": f"hough_cpu events/s @{speed:g} deg/s (compiled)", "value": len(events) / fast,
                      "unit": "events/s", "goal": f">= {COMPILED_GOAL:.3g}",
                      "note": f"{note}, best of {repeats + 2} ({_spread(fast_times)}); "
-                             f"{best / fast:.1f}x the NumPy reference of the row above (same sitting)"})
+                             f"{best / fast:.1f}x the NumPy reference of the row above (same sitting); in CPU time "
+                             f"{len(events) / fast_cpu:.3g} events/s; load average {os.getloadavg()[0]:.1f}"})
         rows.append({"name": f"hough_cpu update time @{speed:g} deg/s (compiled)", "value": 1e3 * fast / n_updates,
                      "unit": "ms", "goal": "<= 1",
                      "note": f"mean wall time of one 1 ms update (3 ms window, 180 angles × 2 px bins); NumPy "

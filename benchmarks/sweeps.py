@@ -25,8 +25,11 @@ from pathlib import Path
 #: Trials per sweep [chosen: 6 trials split evenly over 1 or 2 workers, enough that the cluster's
 #: start-up (a few seconds) does not hide the trials' own time]; quick: 2.
 N_TRIALS = 6
-#: Simulated time per trial (s) [chosen: 2 s keeps the benchmark near half a minute]; quick: 0.5 s.
-TRIAL_S = 2.0
+#: Simulated time per trial (s) [paper: the tracking sweep's trials are 10 s long]; quick: 0.5 s. A
+#: sweep's fixed part (Python and the imports, the warm-up, the cluster: 4-10 s here) is paid once,
+#: the trials' loops are shared by the workers: with shorter trials the fixed part alone keeps 2
+#: workers from 1.8x (Amdahl), whatever the workers do.
+TRIAL_S = 10.0
 #: The goal of 2 workers over 1 (the issue's).
 SPEED_UP_GOAL = 1.8
 
@@ -46,23 +49,40 @@ def _specs(n_trials, trial_s):
 
 
 def measure(workers, n_trials=N_TRIALS, trial_s=TRIAL_S, previous_start=False):
-    """Wall time (s) of a fresh sweep on ``workers`` Dask workers in this process, and the trials' own wall times.
+    """A fresh sweep on ``workers`` Dask workers in this process: a dict of its parts (s).
 
     ``previous_start``: workers spawned, no warm-up (the start-up before :func:`models.loop.trials.warm_up`).
+    Keys: ``imports`` (this module's imports of the project), ``warm_up`` (:func:`models.loop.trials.warm_up`),
+    ``sweep`` (all of :func:`models.loop.trials.run_sweep`, the warm-up included) and ``loops`` (each
+    trial's own closed-loop wall time, from its summary).
     """
+    start = time.perf_counter()
     import models.loop.trials as trials
+    from models.engine import fast_vision  # noqa: F401  (what a sweep's process imports for its runner)
 
+    parts = {"imports": time.perf_counter() - start, "warm_up": 0.0}
+    warm_up = trials.warm_up
+
+    def timed_warm_up(specs):
+        begin = time.perf_counter()
+        done = 0 if previous_start else warm_up(specs)
+        parts["warm_up"] += time.perf_counter() - begin
+        return done
+
+    trials.warm_up = timed_warm_up
     if previous_start:
         trials.WORKER_START_METHOD = "spawn"
-        trials.warm_up = lambda specs: 0
     specs = _specs(n_trials, trial_s)
     with tempfile.TemporaryDirectory() as out:
+        begin = time.perf_counter()
         results = trials.run_sweep(specs, out, workers=workers, progress=False)
-    return [float(r["summary"]["wall_s"]) for r in results]
+        parts["sweep"] = time.perf_counter() - begin
+    parts["loops"] = [float(r["summary"]["wall_s"]) for r in results]
+    return parts
 
 
 def _measure_in_child(workers, n_trials, trial_s, previous_start=False):
-    """(sweep wall time from the process's start, trials' loop times): ``measure`` in a fresh process."""
+    """(wall time from the process's start, :func:`measure`'s parts): ``measure`` in a fresh process."""
     root = Path(__file__).resolve().parents[1]
     code = ("import json, sys\nfrom benchmarks.sweeps import measure\nif __name__ == '__main__':\n"
             f"    print(json.dumps(measure({workers}, {n_trials}, {trial_s}, {previous_start})))\n")
@@ -82,25 +102,33 @@ def _measure_in_child(workers, n_trials, trial_s, previous_start=False):
 def run(quick=False):
     """Measure; returns benchmark rows (see :mod:`benchmarks`)."""
     n_trials, trial_s = (2, 0.5) if quick else (N_TRIALS, TRIAL_S)
-    rows, rates = [], {}
+    rows, rates, one_worker = [], {}, None
     _measure_in_child(1, 1, 0.05)  # every kernel in the cache before the first timed sweep
     cases = ((1, False), (2, False), (2, True))
     for workers, previous in cases:
         load = os.getloadavg()[0]
-        wall, trial_walls = _measure_in_child(workers, n_trials, trial_s, previous)
+        wall, parts = _measure_in_child(workers, n_trials, trial_s, previous)
         rates[workers, previous] = n_trials / wall * 60.0
-        loops = sum(trial_walls) / workers
+        loops = sum(parts["loops"]) / workers
+        if workers == 1:
+            one_worker = (wall - loops, loops)  # the fixed part and the trials' loops of one worker
+        rest = parts["sweep"] - parts["warm_up"] - loops
         name = f"sweep: trials per minute, {workers} worker{'s' if workers > 1 else ''}"
         rows.append({
             "name": name + (" (reference: spawned workers, no warm-up)" if previous else ""),
             "value": rates[workers, previous], "unit": "trials/min", "goal": "reference" if previous else "",
             "note": f"{n_trials} spiking-vision trials of {trial_s:g} s on the compiled kernel, Dask local cluster; "
-                    f"sweep {wall:.1f} s from the process's start, the trials' loops {loops:.1f} s per worker "
-                    f"({min(trial_walls):.1f}-{max(trial_walls):.1f} s each), start-up and hand-over "
-                    f"{wall - loops:.1f} s; {os.cpu_count()} cores, load average {load:.1f}"})
+                    f"{wall:.1f} s from the process's start: Python and the imports "
+                    f"{wall - parts['sweep']:.1f} s, the warm-up {parts['warm_up']:.1f} s, the trials' loops "
+                    f"{loops:.1f} s per worker ({min(parts['loops']):.1f}-{max(parts['loops']):.1f} s each), the "
+                    f"rest (cluster, workers' start, each trial's build and metrics, hand-over) {rest:.1f} s; "
+                    f"{os.cpu_count()} cores, load average {load:.1f}"})
+    fixed, loops = one_worker
     rows.append({"name": "sweep: speed-up of 2 workers over 1", "value": rates[2, False] / rates[1, False], "unit": "x",
                  "goal": f">= {SPEED_UP_GOAL:g} on 2 free cores",
-                 "note": f"ratio of the first two rows (same sitting); the reference start-up gave "
+                 "note": f"ratio of the first two rows (same sitting); two free cores would give about "
+                         f"{(fixed + loops) / (fixed + loops / 2):.2f}x with one worker's parts outside the loops ({fixed:.1f} s, taken as serial) "
+                         f"and loops ({loops:.1f} s); the reference start-up gave "
                          f"{rates[2, True] / rates[1, False]:.2f}x, the warm-up and forked workers "
                          f"{rates[2, False] / rates[2, True]:.2f}x its 2-worker rate"})
     return rows

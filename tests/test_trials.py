@@ -179,3 +179,45 @@ def test_the_fast_runner_chooses_its_engine_by_argument_not_by_replacing_a_funct
     fast_vision.closed_loop_trial({"config": {}})
     assert seen["builder"] is fast_vision.build_fast_parts
     assert seen["run_closed_loop"] is original
+
+
+def test_the_warm_up_runs_each_kind_of_closed_loop_trial_once_briefly(monkeypatch):
+    """warm_up runs one short trial per (runner, path, controller) of the closed-loop runners, with
+    the trial's own settings but WARM_UP_S long; other runners are left alone."""
+    import models.loop.trials as trials
+
+    calls = []
+
+    def spy(params):
+        calls.append(params)
+        return {}, {}
+
+    monkeypatch.setattr(trials, "_resolve", lambda runner: spy)
+    cpu = [closed_loop_spec("tracking", ClosedLoopConfig(path="cpu", disk=DiskSpec(speed_deg_s=s), duration_s=10.0),
+                            window_s=5.0) for s in (100.0, 800.0)]
+    snn = closed_loop_spec("tracking", ClosedLoopConfig(path="snn", duration_s=10.0), engine="fast")
+    encoder = closed_loop_spec("table1", ClosedLoopConfig(path="encoder", controller="snn_pd", duration_s=10.0))
+    assert trials.warm_up([*cpu, snn, encoder, *_standin_specs(2)]) == 3
+    assert [c["config"]["path"] for c in calls] == ["cpu", "snn", "encoder"]
+    assert all(c["config"]["duration_s"] == trials.WARM_UP_S and c["window_s"] == trials.WARM_UP_S / 2 for c in calls)
+    assert calls[0]["config"]["disk"] == cpu[0].params["config"]["disk"]  # the first of its kind, as it is
+    assert cpu[0].params["config"]["duration_s"] == 10.0  # the specs themselves untouched
+
+
+@pytest.mark.skipif(importlib.util.find_spec("plant.camera") is None or importlib.util.find_spec("models.vision.hough_cpu") is None,
+                    reason="the rig or the CPU vision is not installed")
+def test_the_warm_up_runs_the_real_runner_and_writes_nothing(tmp_path, monkeypatch):
+    """The real closed-loop runner takes the warm-up's short settings (metrics included) and the
+    warm-up leaves no file behind."""
+    import models.loop.trials as trials
+
+    config = ClosedLoopConfig(path="cpu", disk=DiskSpec(speed_deg_s=800.0), duration_s=3.0, seed=1)
+    monkeypatch.chdir(tmp_path)
+    assert trials.warm_up([closed_loop_spec("tracking_quick", config, window_s=1.5)]) == 1
+    assert not list(tmp_path.iterdir())
+
+
+def test_local_workers_fork_on_linux():
+    import models.loop.trials as trials
+
+    assert trials.WORKER_START_METHOD == ("fork" if sys.platform.startswith("linux") else "spawn")
