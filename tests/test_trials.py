@@ -204,6 +204,24 @@ def test_the_warm_up_runs_each_kind_of_closed_loop_trial_once_briefly(monkeypatc
     assert cpu[0].params["config"]["duration_s"] == 10.0  # the specs themselves untouched
 
 
+def test_a_warm_up_that_fails_is_passed_over(monkeypatch):
+    """A kind whose short run raises is not counted and does not stop the others' warm-ups."""
+    import models.loop.trials as trials
+
+    ran = []
+
+    def runner(params):
+        if params["config"]["path"] == "cpu":
+            raise ValueError("needs a longer run")
+        ran.append(params["config"]["path"])
+        return {}, {}
+
+    monkeypatch.setattr(trials, "_resolve", lambda name: runner)
+    specs = [closed_loop_spec("tracking", ClosedLoopConfig(path=path, duration_s=10.0)) for path in ("cpu", "encoder")]
+    assert trials.warm_up(specs) == 1
+    assert ran == ["encoder"]
+
+
 @pytest.mark.skipif(importlib.util.find_spec("plant.camera") is None or importlib.util.find_spec("models.vision.hough_cpu") is None,
                     reason="the rig or the CPU vision is not installed")
 def test_the_warm_up_runs_the_real_runner_and_writes_nothing(tmp_path, monkeypatch):

@@ -374,21 +374,28 @@ def warm_up(specs):
     in memory, and workers started otherwise load them from the cache instead of compiling the
     same kernels side by side. The warm-up's results are discarded (nothing is written). Only
     the runners of :data:`CLOSED_LOOP_RUNNERS` are warmed up; a trial's kind is its runner, path
-    and controller (:func:`_warm_up_key`).
+    and controller (:func:`_warm_up_key`). A warm-up that raises (a setting that needs a longer
+    run than :data:`WARM_UP_S`, or a trial that will fail anyway) is passed over: it only saves
+    time, and the trial itself runs, and reports its own errors, on a worker as before.
 
     Returns
     -------
     int
-        Warm-up trials run.
+        Warm-up trials that ran to their end.
     """
     kinds = {}
     for spec in specs:
         if spec.runner in CLOSED_LOOP_RUNNERS.values():
             kinds.setdefault(_warm_up_key(spec), spec)
+    done = 0
     for spec in kinds.values():
         config = dict(spec.params["config"], duration_s=WARM_UP_S)
-        _resolve(spec.runner)(dict(spec.params, config=config, window_s=WARM_UP_S / 2))
-    return len(kinds)
+        try:
+            _resolve(spec.runner)(dict(spec.params, config=config, window_s=WARM_UP_S / 2))
+        except Exception:  # noqa: BLE001  (see the docstring: the trial reports it on its worker)
+            continue
+        done += 1
+    return done
 
 
 def _run_on_dask(missing, out_dir, workers, scheduler, finished):
