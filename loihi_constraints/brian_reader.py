@@ -327,6 +327,15 @@ def read_synaptic_input(syn, compartment, namespace, source_dynamic, target_dyna
             other.append((name, op, rhs))
     if target_var is None:
         return None, findings
+    for expression in [main] + extra:
+        reads = sorted(name for name in map(str, _parse(expression).free_symbols)
+                       if _reads_target_state(name, syn, target_dynamic))
+        if reads:
+            findings.append(inexpressible(syn.name, expression, f"the addition reads {', '.join(reads)}, the target's "
+                                          "own state: a synapse adds a stored weight, it cannot read the compartment",
+                                          "a constant weight per synapse"))
+    if findings:
+        return None, findings
     n_syn = len(syn)
     i = np.asarray(syn.variables["_synaptic_pre"].get_value(), dtype=np.int64)
     j = np.asarray(syn.variables["_synaptic_post"].get_value(), dtype=np.int64)
@@ -372,6 +381,14 @@ def read_synaptic_input(syn, compartment, namespace, source_dynamic, target_dyna
     factor_value = float(per_synapse[0]) if per_synapse.size and np.all(per_synapse == per_synapse[0]) else 1.0
     return {"target_variable": target_var, "w": w * per_synapse, "weight_variable": weight_variable,
             "weight_factor": factor_value, "extra": extra, "other": other}, findings
+
+
+def _reads_target_state(name, syn, target_dynamic):
+    """Whether identifier ``name`` of ``syn``'s ``on_pre`` code is a changing variable of its target
+    (``v_post``, or ``v`` where the synapses have no variable of that name)."""
+    if name.endswith("_post"):
+        return name[:-5] in target_dynamic
+    return name in target_dynamic and name not in syn.variables
 
 
 class _Dynamic(Exception):

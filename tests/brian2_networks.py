@@ -157,3 +157,13 @@ def poisson_input_magic():
     drive = PoissonInput(neurons, "I", N=200, rate=5 * Hz, weight=0.2)
     monitor = SpikeMonitor(neurons)
     print(f"{len(neurons)} neurons, {drive.N} Poisson sources each, recorded by {monitor.name}")
+
+
+def voltage_dependent_synapse():
+    """A synapse whose second addition scales with the target's voltage: ``v_post += 0.5*v_post``."""
+    inputs = PoissonGroup(5, rates=100 * Hz)
+    neurons = NeuronGroup(5, "dv/dt = -v/(10*ms) : 1", threshold="v > 1", reset="v = 0", method="exact")
+    syn = Synapses(inputs, neurons, "w : 1", on_pre="v_post += w\nv_post += 0.5*v_post")
+    syn.connect(j="i")
+    syn.w = 0.3
+    return Network(collect())

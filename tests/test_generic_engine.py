@@ -255,10 +255,9 @@ def test_a_network_operation_is_refused_by_name():
         compile_network(b2.Network(group, source, nudge))
 
 
-def test_on_pre_plasticity_and_a_self_reading_addition_run_as_brian2_runs_them():
-    """A weight that grows with every spike (statement by statement over the events), and an
-    addition that reads what it adds to (Brian2 then loops event by event): spikes, weights and
-    voltages equal Brian2's."""
+def test_on_pre_plasticity_runs_as_brian2_runs_it():
+    """A weight that grows with every spike (statement by statement over the events): spikes,
+    weights and voltages equal Brian2's."""
     dt = 0.1 * b2.ms
     rng = np.random.default_rng(4)
     group = b2.NeuronGroup(6, "dv/dt = -v/(10*ms) : 1", threshold="v > 1", reset="v = 0", method="exact", dt=dt,
@@ -269,17 +268,27 @@ def test_on_pre_plasticity_and_a_self_reading_addition_run_as_brian2_runs_them()
                        name="generic_plastic_grow")
     grow.connect(p=0.5)
     grow.w = rng.uniform(0.0, 0.3, len(grow))
-    echo = b2.Synapses(source, group, "u : 1 (constant)", on_pre="v_post += u\nv_post += 0.05 * v_post", dt=dt,
-                       name="generic_plastic_echo")
-    echo.connect(p=0.3)
-    echo.u = rng.uniform(0.0, 0.2, len(echo))
-    network = b2.Network(group, source, grow, echo)
+    network = b2.Network(group, source, grow)
     initial = np.asarray(grow.w[:]).copy()
     brian, ours, engine = run_both(network, 0.04)
     assert_same_spikes(brian, ours)
     assert computed_spikes(brian, engine) > 10
     np.testing.assert_array_equal(engine.state("generic_plastic_grow", "w"), np.asarray(grow.w[:]))
     assert np.any(np.asarray(grow.w[:]) != initial)
+
+
+def test_an_addition_that_reads_the_target_voltage_is_refused_by_name():
+    """``v_post += 0.05 * v_post`` is no stored weight: the checker refuses it, and so does the engine,
+    naming the synapses and the term."""
+    dt = 0.1 * b2.ms
+    group = b2.NeuronGroup(3, "dv/dt = -v/(10*ms) : 1", threshold="v > 1", reset="v = 0", method="exact", dt=dt,
+                           name="generic_echo_group")
+    source = b2.SpikeGeneratorGroup(3, [0, 1], [1, 2] * b2.ms, dt=dt, name="generic_echo_source")
+    echo = b2.Synapses(source, group, "u : 1 (constant)", on_pre="v_post += u\nv_post += 0.05 * v_post", dt=dt,
+                       name="generic_echo")
+    echo.connect(j="i")
+    with pytest.raises(GenericEngineError, match=r"generic_echo: '0\.05 \* v_post'"):
+        compile_network(b2.Network(group, source, echo))
 
 
 VISION_VARIANTS = {"ruler": {}, "current": {"hough_decay_reading": "current"}, "evidence": {"cleanup_rule": "evidence"}}

@@ -91,6 +91,15 @@ def test_conductance_exponential_run_regularly_and_subtractive_reset_are_refused
         assert any(g == cx(result) and term in str(t) and why in m for g, t, m in found), (name, found)
 
 
+def test_a_synaptic_addition_that_reads_the_target_voltage_is_refused_by_name():
+    """The second statement of ``on_pre`` is read too: ``v_post += 0.5*v_post`` is no stored weight."""
+    result = checked("voltage_dependent_synapse")
+    found = refusals(result)
+    assert not result.fits
+    assert any("0.5*v_post" in str(term) and "v_post" in message and "target's own state" in message
+               for _, term, message in found), found
+
+
 def test_constant_drive_per_neuron_becomes_biases_and_the_reset_a_shifted_rest():
     result = checked("shifted_rest_with_drive")
     assert result.fits and refusals(result) == []
