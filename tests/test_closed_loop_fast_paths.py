@@ -1,4 +1,4 @@
-"""The closed loop's shortcuts change no number (models.loop.closed_loop).
+"""The closed loop's shortcuts change no number (models.loop.runner).
 
 With the project's dual-copter, disks and encoders the loop takes shortcuts: the disk's angle at a
 tick as a float, the camera's samples from the sub-step grid a block at a time, the encoders read
@@ -15,7 +15,8 @@ import pytest
 
 import closed_loop_standins as standins
 from models.loop.closed_loop import (ClosedLoopConfig, CpuVisionPath, DiskSpec, EncoderFeedbackPath, LoopParts,
-                                PdControllerAdapter, SetPoint, _DiskOnSubstepGrid, _Loop, run_closed_loop)
+                                     PdControllerAdapter, SetPoint, run_closed_loop)
+from models.loop.runner import _DiskOnSubstepGrid, _Loop
 from models.control.controller_cpu import CpuPD
 from plant.angles import wrap_axial, wrap_axial_float, wrap_full, wrap_full_float
 from plant.dualcopter import DualCopter
