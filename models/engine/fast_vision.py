@@ -1492,7 +1492,7 @@ def build_fast_parts(config, record_spikes=False):
     :attr:`FastHoughNetwork.engine_network` instead of the Brian2 groups; the spiking PD, where
     there is one, is taken over by :class:`models.engine.fast_controller.FastPDController` likewise.
     """
-    from models.loop.closed_loop import SpikingVisionPath, build_parts
+    from models.loop.closed_loop import build_parts
     from models.engine.fast_controller import numpy_description, take_over_controller
 
     with numpy_description():  # the descriptions are never run by Brian2: nothing to compile for them
@@ -1501,7 +1501,7 @@ def build_fast_parts(config, record_spikes=False):
         return parts
     snn = parts.vision.snn
     fast = FastHoughNetwork.from_spiking(snn)
-    parts.vision = SpikingVisionPath(fast, record_spikes=record_spikes)
+    parts.vision = parts.vision.on_network(fast)  # the same path's settings (rate reading, unwrap)
     parts.networks = [fast.engine_network if net is snn.network else net for net in parts.networks]
     return parts
 

@@ -47,7 +47,7 @@ vision paths and the controllers' adapters, :mod:`models.loop.parts` the builder
 
 from models.loop.config import (CONTROLLERS, CPU_EVENT_TO_ESTIMATE_S, CPU_HOST_LATENCY_S, CPU_PROCESSING_S,
                                 ENCODER_RATE_WINDOW_S, HAND_TURNS, LOOP_PERIOD_US, PAPER_GAINS, PATHS,
-                                READOUT_LATENCY_S, SNN_RATE_SPAN_MS, USB_LATENCY_S, ClosedLoopConfig,
+                                READOUT_LATENCY_S, SNN_RATE_SPAN_MS, SNN_RATES, USB_LATENCY_S, ClosedLoopConfig,
                                 ClosedLoopConfigError, DiskSpec, SetPoint, hand_turn_moves)
 from models.loop.parts import LoopParts, build_parts
 from models.loop.paths import (CpuVisionPath, EncoderFeedbackPath, PdControllerAdapter, SpikingPdAdapter,
@@ -65,6 +65,7 @@ __all__ = [
     "CPU_EVENT_TO_ESTIMATE_S",
     "ENCODER_RATE_WINDOW_S",
     "SNN_RATE_SPAN_MS",
+    "SNN_RATES",
     "LOOP_PERIOD_US",
     "ClosedLoopConfigError",
     "DiskSpec",

@@ -17,7 +17,7 @@ from models.errors import ModelError
 
 __all__ = [
     "PATHS", "CONTROLLERS", "READOUT_LATENCY_S", "PAPER_GAINS", "USB_LATENCY_S", "CPU_PROCESSING_S",
-    "CPU_HOST_LATENCY_S", "CPU_EVENT_TO_ESTIMATE_S", "ENCODER_RATE_WINDOW_S", "SNN_RATE_SPAN_MS",
+    "CPU_HOST_LATENCY_S", "CPU_EVENT_TO_ESTIMATE_S", "ENCODER_RATE_WINDOW_S", "SNN_RATE_SPAN_MS", "SNN_RATES",
     "LOOP_PERIOD_US", "ClosedLoopConfigError", "DiskSpec", "HAND_TURNS", "hand_turn_moves", "SetPoint",
     "ClosedLoopConfig",
 ]
@@ -77,6 +77,25 @@ ENCODER_RATE_WINDOW_S = RATE_WINDOW_S
 #: ±200 °/s (K_D·3.5 rad/s ≈ 2100 of u, saturating the PD); over 10 ms the flicker is ten times
 #: smaller, for 5 ms more lag beside the plant's 100 ms.
 SNN_RATE_SPAN_MS = 10
+
+#: Readings of the error's rate on the snn path (:mod:`models.loop.rate_readings`). The paper
+#: gives the host the chip's angle only (its index read from a FIFO, mapped to θ ∈ (-90°, 90°),
+#: averaged over 200 samples at 20 kHz) and a PD with K_D 600, and does not say how θ̇ was
+#: computed [paper, "SNN Input/Output Encoding/Decoding"]; each entry is one reading of that:
+#:
+#: ``"difference_1ms"``, ``"difference_5ms"``, ``"difference_10ms"``
+#:     the change of the smoothed estimate over 1, 5 or 10 ms (:data:`SNN_RATE_SPAN_MS`, the
+#:     default [chosen]: the moving average's own length);
+#: ``"window_slope"``
+#:     the least-squares slope of the 200 raw 20 kHz estimates that the moving average averages;
+#: ``"kalman"``
+#:     a constant-velocity Kalman filter on the 1 kHz estimate with the CPU path's noise model
+#:     (the CPU path's own way to a rate [paper, "Loihi vision": the chip's sliding average
+#:     replaces the CPU path's Kalman filter]);
+#: ``"gyro"``
+#:     minus the drone's roll rate from the flight controller's IMU (the disk's rate unknown):
+#:     the rate of the error only while the disk's speed is constant, and then off by its speed.
+SNN_RATES = ("difference_1ms", "difference_5ms", "difference_10ms", "window_slope", "kalman", "gyro")
 
 #: Period of the loop: commands go to the flight controller every 1 ms [paper, "ESCs and Motors"].
 LOOP_PERIOD_US = 1000
@@ -219,6 +238,14 @@ class ClosedLoopConfig:
     hough : tuple of (str, value)
         Settings of :class:`models.vision.hough_snn.HoughParameters` that differ from its defaults (plain
         values; ``dt`` cannot be changed here), e.g. ``{"cleanup_rule": "evidence"}``.
+    snn_rate : str
+        How the host reads the error's rate on the snn path, one of :data:`SNN_RATES`; default
+        ``"difference_10ms"``.
+    snn_unwrap : bool
+        On the snn path, hand the PD the axial estimate made continuous across ±90° from the
+        previous one (:class:`models.loop.rate_readings.AxialUnwrapper`) instead of the literal
+        θ ∈ (-90°, 90°) the paper's mapping gives. Default False [paper: the index is "linearly
+        mapped to the angle range θ ∈ (-90°, +90°)"].
     disturbances : plant.disturbances.RigDisturbances
         The rig's disturbances, each with its switch, size, range and source there
         (:data:`plant.disturbances.MECHANISMS` lists them). Their settings may also be given to
@@ -242,6 +269,8 @@ class ClosedLoopConfig:
     camera: tuple = ()
     hough: tuple = ()
     disturbances: object = None
+    snn_rate: str = "difference_10ms"
+    snn_unwrap: bool = False
 
     def __post_init__(self):
         for name in ("camera", "hough"):
@@ -264,6 +293,10 @@ class ClosedLoopConfig:
         if self.controller not in CONTROLLERS:
             raise ClosedLoopConfigError(
                 f"ClosedLoopConfig.controller: must be one of {CONTROLLERS} (got {self.controller!r})")
+        if self.snn_rate not in SNN_RATES:
+            raise ClosedLoopConfigError(f"ClosedLoopConfig.snn_rate: must be one of {SNN_RATES} (got {self.snn_rate!r})")
+        if not isinstance(self.snn_unwrap, bool):
+            raise ClosedLoopConfigError(f"ClosedLoopConfig.snn_unwrap: must be True or False (got {self.snn_unwrap!r})")
         if self.readout not in READOUT_LATENCY_S:
             raise ClosedLoopConfigError(
                 f"ClosedLoopConfig.readout: must be one of {tuple(READOUT_LATENCY_S)} (got {self.readout!r})")
@@ -313,8 +346,16 @@ class ClosedLoopConfig:
         return READOUT_LATENCY_S[self.readout] if self.path == "snn" else 0.0
 
     def to_dict(self):
-        """A JSON-serialisable dict (:meth:`from_dict` inverts it)."""
-        return asdict(self)
+        """A JSON-serialisable dict (:meth:`from_dict` inverts it).
+
+        The settings of :data:`_LEFT_OUT_AT_DEFAULT` are left out while they have their default,
+        so that a run's dict (and the key of its stored trial) is the same as before they existed.
+        """
+        data = asdict(self)
+        for name, default in _LEFT_OUT_AT_DEFAULT.items():
+            if data[name] == default:
+                del data[name]
+        return data
 
     @classmethod
     def from_dict(cls, data):
@@ -355,6 +396,10 @@ class ClosedLoopConfig:
         from models.vision.hough_snn import HoughParameters
 
         return HoughParameters(**dict(self.hough))
+
+
+#: Settings added to :class:`ClosedLoopConfig` after trials were stored, with their defaults.
+_LEFT_OUT_AT_DEFAULT = {"snn_rate": "difference_10ms", "snn_unwrap": False}
 
 
 def _override_target(name):

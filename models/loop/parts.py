@@ -103,7 +103,8 @@ def build_parts(config, record_spikes=False):
 
         snn = SpikingHoughNetwork(width=width, height=height, params=config.hough_parameters())
         networks.append(snn.network)
-        vision = SpikingVisionPath(snn, record_spikes=record_spikes)
+        vision = SpikingVisionPath(snn, record_spikes=record_spikes, rate_reading=config.snn_rate,
+                                   unwrap=config.snn_unwrap, gyro=drone)
     else:
         vision = EncoderFeedbackPath(drone, drone_encoder, disk)
     kp, kd = config.gains

@@ -13,11 +13,12 @@ adapters of the CPU PD and the spiking PD. :mod:`models.loop.closed_loop` descri
 
 import math
 from array import array
-from collections import deque
 
 import numpy as np
 
-from models.loop.config import ENCODER_RATE_WINDOW_S, LOOP_PERIOD_US, SNN_RATE_SPAN_MS, ClosedLoopConfigError
+from models.loop.config import (ENCODER_RATE_WINDOW_S, LOOP_PERIOD_US, SNN_RATE_SPAN_MS, SNN_RATES,
+                                ClosedLoopConfigError)
+from models.loop.rate_readings import AxialUnwrapper, FiniteDifference, KalmanRate, WindowSlope
 from plant.angles import wrap_axial_float, wrap_full_float
 
 __all__ = ["CpuVisionPath", "SpikingVisionPath", "EncoderFeedbackPath", "PdControllerAdapter", "SpikingPdAdapter"]
@@ -126,20 +127,44 @@ class SpikingVisionPath:
         (-90°, 90°) (None before its first estimate), ``dt_us`` its step (µs) and
         ``pipeline_latency_s`` the time from an event's step to the estimate (s).
     rate_span_ms : int
-        Span of the finite difference that gives the rate, :data:`SNN_RATE_SPAN_MS`.
+        Span of the finite difference that gives the rate, :data:`SNN_RATE_SPAN_MS`; only with
+        ``rate_reading`` None (the difference over this span).
     record_spikes : bool
         Keep every memory-layer spike of the run (the network's ``raw_output`` reads them). Default
         False: the network keeps only the spikes its moving average reads, and the Hough activity
         is counted tick by tick, so that the run's memory does not grow with its length.
+    rate_reading : str, optional
+        How the rate is read, one of :data:`models.loop.config.SNN_RATES`; None: the finite
+        difference over ``rate_span_ms``.
+    unwrap : bool
+        Hand out the estimate made continuous across ±90° (:class:`AxialUnwrapper`) instead of
+        the axial θ ∈ (-90°, 90°].
+    gyro : object, optional
+        The drone (its ``rate_deg_s``, °/s) for the ``"gyro"`` reading.
     """
 
-    def __init__(self, snn, rate_span_ms=None, record_spikes=False):
+    def __init__(self, snn, rate_span_ms=None, record_spikes=False, rate_reading=None, unwrap=False, gyro=None):
         self.snn = snn
         self.dt_us = float(getattr(snn, "dt_us", 50.0))
-        self.rate_span = int(SNN_RATE_SPAN_MS if rate_span_ms is None else rate_span_ms)
-        if self.rate_span < 1:
-            raise ClosedLoopConfigError(f"SpikingVisionPath.rate_span_ms: must be >= 1 (got {rate_span_ms})")
-        self._history = deque(maxlen=self.rate_span + 1)  # (t_us, unwrapped axial angle)
+        if rate_reading is None:
+            self.rate_span = int(SNN_RATE_SPAN_MS if rate_span_ms is None else rate_span_ms)
+            if self.rate_span < 1:
+                raise ClosedLoopConfigError(f"SpikingVisionPath.rate_span_ms: must be >= 1 (got {rate_span_ms})")
+            rate_reading = f"difference_{self.rate_span}ms"
+        elif rate_reading not in SNN_RATES:
+            raise ClosedLoopConfigError(f"SpikingVisionPath.rate_reading: must be one of {SNN_RATES} "
+                                        f"(got {rate_reading!r})")
+        elif rate_reading.startswith("difference_"):
+            self.rate_span = int(rate_reading[len("difference_"):-len("ms")])
+        if rate_reading == "gyro" and not hasattr(gyro, "rate_deg_s"):
+            raise ClosedLoopConfigError("SpikingVisionPath.gyro: the 'gyro' reading needs the drone "
+                                        f"(an object with rate_deg_s; got {type(gyro).__name__})")
+        self.rate_reading = rate_reading
+        self.unwrap = bool(unwrap)
+        self.gyro = gyro
+        self._unwrapper = AxialUnwrapper()
+        self._difference = FiniteDifference(self.rate_span) if rate_reading.startswith("difference_") else None
+        self._kalman = KalmanRate.like_cpu_path() if rate_reading == "kalman" else None
         self.record_spikes = bool(record_spikes)
         keep_output_history = getattr(snn, "keep_output_history", None)
         if keep_output_history is not None:
@@ -217,17 +242,37 @@ class SpikingVisionPath:
         if angle is None or not math.isfinite(angle):
             return (None, None)
         angle = wrap_axial_float(float(angle))
-        if self._history:
-            t_prev, unwrapped_prev = self._history[-1]
-            unwrapped = unwrapped_prev + wrap_axial_float(angle - unwrapped_prev)
-        else:
-            unwrapped = angle
-        self._history.append((t_us, unwrapped))
-        rate = None
-        t_old, unwrapped_old = self._history[0]
-        if t_us > t_old:
-            rate = (unwrapped - unwrapped_old) / ((t_us - t_old) * 1e-6)
-        return (angle, rate)
+        unwrapped = self._unwrapper.unwrap(angle)
+        if self._difference is not None:
+            rate = self._difference.rate(t_us, unwrapped)
+        elif self._kalman is not None:
+            rate = self._kalman.rate(t_us, angle)
+        elif self.rate_reading == "gyro":
+            rate = -float(self.gyro.rate_deg_s)  # the error's rate with the disk's taken as zero
+        else:  # "window_slope"
+            t_raw_us, raw_deg = self._raw_window()
+            rate = WindowSlope.rate(t_raw_us, raw_deg, angle)
+        return (unwrapped if self.unwrap else angle, rate)
+
+    def on_network(self, snn):
+        """A path with this one's settings on another network (the compiled engine's)."""
+        return SpikingVisionPath(snn, record_spikes=self.record_spikes, rate_reading=self.rate_reading,
+                                 unwrap=self.unwrap, gyro=self.gyro)
+
+    def _raw_window(self):
+        """(ready times µs, axial angles °) of the raw estimates the moving average holds now:
+        the memory's spikes of the last ``moving_average_samples`` steps."""
+        from models.vision.hough_geometry import angle_index_to_deg
+
+        # both the Brian2 network and the compiled one keep (indices, steps) of the memory's
+        # spikes, the last window's at least, behind this method of theirs
+        index, steps = self.snn._memory_spikes()
+        n = int(self.snn.params.moving_average_samples)
+        recent = slice(max(len(index) - n, 0), len(index))
+        index, steps = np.asarray(index[recent]), np.asarray(steps[recent])
+        keep = steps >= self.snn.current_step - n
+        t_us = float(self.snn.t0_us) + (steps[keep] + 1.0) * self.dt_us
+        return t_us, angle_index_to_deg(index[keep], self.snn.n_angles)
 
     def _count_monitored_activity(self):
         """Add the steps the Brian2 activity monitor holds (those since the last tick) to the

@@ -1,0 +1,156 @@
+"""The chip path's rate and the disk's spin-up, measured in the closed loop: one table.
+
+``python -m models.loop.rate_study [--quick] [--speeds ...] [--rigs ...] [--workers N] [--out FILE]``
+
+Each row is one 10 s trial on the compiled engine (the paper's protocol: the RMSE over the last
+5 s), for one change from the twin's spiking path at a time:
+
+* the rate reading of the error (:data:`models.loop.config.SNN_RATES`);
+* the host's unwrapping of the axial estimate (``snn_unwrap``), with the default reading;
+* the disk's spin-up: its ramp's length over :data:`SPIN_UPS_S`, and the drone and the disk
+  already at speed at t = 0 (no spin-up in the trial);
+
+on two rigs (:data:`RIGS`), with the CPU path beside each spin-up for comparison. The columns:
+RMSE modulo 180° (spiking) or 360° (CPU) and modulo 360°, the 180° slips and the loss of track in
+the window (:mod:`models.loop.metrics`), the fraction of its ticks with the command at its limit
+(±3700), the fraction with a stale estimate (:mod:`models.loop.starvation`) and the drone's mean
+lag behind the disk's speed (°/s) over the whole run.
+
+``--quick`` runs 2 s trials (window 1 s) at one speed on the default rig: the same code path for
+the tests, no result to quote.
+"""
+
+import sys
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from models.loop.config import SNN_RATES, ClosedLoopConfig, DiskSpec
+
+__all__ = ["RIGS", "SPIN_UPS_S", "SPEEDS_DEG_S", "study_rows", "run_row", "format_table", "main"]
+
+#: The rigs of the study. ``"default"``: the twin's defaults (every mechanism of
+#: :mod:`plant.disturbances` off). ``"vibration_high"``: the mount's vibration at the strong end of
+#: each of its sourced ranges, the sensitivity study's ``high`` level (40 Hz, 30 m/s², lever arm
+#: 0.03 m: 0.9° of turn about the optical axis) [other: ArduPilot's 30 m/s² "acceptable"], the one
+#: level at which the spiking vision is not starved (stale under 1 % of the ticks at 100-800 °/s).
+RIGS = {
+    "default": {},
+    "vibration_high": {"vibration_on": True, "vibration_frequency_hz": 40.0, "vibration_accel_m_s2": 30.0,
+                       "vibration_lever_arm_m": 0.03},
+}
+
+#: Spin-up times of the disk tried (s) [chosen]: 2, 4 (the twin's default,
+#: :attr:`plant.rig.RigParameters.disk_spin_up_s`) and 8 s, and 0 with the drone launched at the
+#: disk's speed. The paper says only that the speed "was kept constant for 10 s" and that the
+#: first 5 s were left out "to ignore initial transient effects"; neither it nor Dimitrova et al.
+#: 2020 (abstract) gives the wheel's ramp.
+SPIN_UPS_S = (2.0, 4.0, 8.0)
+
+#: Speeds of the study (°/s): low, middle and the paper's highest tracked speed.
+SPEEDS_DEG_S = (400.0, 800.0, 1200.0)
+
+#: The controller's limit |u| [paper: u ∈ [-3700, 3700]].
+U_LIMIT = 3700.0
+
+
+def study_rows(speeds=SPEEDS_DEG_S, rigs=tuple(RIGS), duration_s=10.0, readings=SNN_RATES, spin_ups=SPIN_UPS_S):
+    """The rows of the study: a list of (labels dict, config dict)."""
+    rows = []
+    for rig in rigs:
+        for speed in speeds:
+            base = ClosedLoopConfig(path="snn", duration_s=duration_s, disk=DiskSpec(speed_deg_s=float(speed)))
+            base = base.with_(**RIGS[rig])
+
+            def add(study, variant, config):
+                rows.append(({"rig": rig, "speed": float(speed), "study": study, "variant": variant,
+                              "path": config.path}, config.to_dict()))
+
+            for reading in readings:
+                add("rate", reading, base.with_(snn_rate=reading))
+            add("unwrap", "difference_10ms + unwrap", base.with_(snn_unwrap=True))
+            for path in ("snn", "cpu"):
+                for spin_up in spin_ups:
+                    if path == "snn" and spin_up == 4.0:
+                        continue  # the rate study's default row
+                    add("spin-up", f"ramp {spin_up:g} s",
+                        base.with_(path=path, disk=DiskSpec(speed_deg_s=float(speed), spin_up_s=spin_up)))
+                add("spin-up", "at speed",
+                    base.with_(path=path, disk=DiskSpec(speed_deg_s=float(speed), spin_up_s=0.0),
+                               rate0_deg_s=float(speed)))
+    return rows
+
+
+def run_row(row, window_s=None):
+    """Run one row on the compiled engine; its labels with the measured columns."""
+    from models.engine.fast_vision import closed_loop_trial
+
+    labels, config = row
+    duration = float(config["duration_s"])
+    window = window_s if window_s is not None else (5.0 if duration >= 10.0 else duration / 2)
+    summary, traces = closed_loop_trial({"config": config, "window_s": window})
+    tracking = summary["tracking"]
+    n = int(round(window * 1000))
+    u = np.asarray(traces["command_u"])[-n:]
+    drone = np.asarray(traces["drone_true_deg"])
+    disk = np.asarray(traces["disk_true_deg"])
+    t = np.asarray(traces["t_s"])
+    lag = ((disk[-1] - disk[0]) - (drone[-1] - drone[0])) / (t[-1] - t[0]) if len(t) > 1 else float("nan")
+    stale = summary.get("stale_fraction")
+    return dict(labels, rmse_deg=tracking["rmse_deg"], rmse_deg_360=tracking["rmse_deg_360"],
+                slips_180=tracking["slips_180"], lost=tracking["lost_track"],
+                saturated=float(np.mean(np.abs(u) >= U_LIMIT * (1 - 1e-9))) if len(u) else float("nan"),
+                stale=float("nan") if stale is None else float(stale), lag_deg_s=float(lag))
+
+
+def format_table(results):
+    """The results as a Markdown table (one line per row)."""
+    head = ("| rig | °/s | study | variant | path | RMSE ° | RMSE 360 ° | slips_180 | lost | saturated | stale "
+            "| lag °/s |")
+    lines = [head, "|" + "---|" * 12]
+    for r in results:
+        lines.append(f"| {r['rig']} | {r['speed']:g} | {r['study']} | {r['variant']} | {r['path']} | "
+                     f"{r['rmse_deg']:.2f} | {r['rmse_deg_360']:.2f} | {r['slips_180']} | "
+                     f"{'yes' if r['lost'] else 'no'} | {100 * r['saturated']:.1f} % | {100 * r['stale']:.1f} % | "
+                     f"{r['lag_deg_s']:.0f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    """Command line: run the study and print its table (exit 0), or one error line (exit 2)."""
+    from neurodrone_common import ArgumentParser, atomic_write
+
+    parser = ArgumentParser(prog="python -m models.loop.rate_study", description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="2 s trials at 400 °/s on the default rig (for tests)")
+    parser.add_argument("--speeds", type=float, nargs="+", default=None, help="disk speeds (°/s)")
+    parser.add_argument("--rigs", nargs="+", choices=sorted(RIGS), default=None)
+    parser.add_argument("--studies", nargs="+", choices=("rate", "unwrap", "spin-up"), default=None)
+    parser.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    parser.add_argument("--out", default=None, help="also write the table to this file")
+    args = parser.parse_args(argv)
+    if args.workers < 1:
+        parser.error(f"--workers: must be >= 1 (got {args.workers})")
+    if args.quick:
+        rows = study_rows(speeds=args.speeds or (400.0,), rigs=tuple(args.rigs or ("default",)), duration_s=2.0,
+                          spin_ups=(1.0,))
+    else:
+        rows = study_rows(speeds=args.speeds or SPEEDS_DEG_S, rigs=tuple(args.rigs or RIGS))
+    if args.studies:
+        rows = [row for row in rows if row[0]["study"] in args.studies]
+    if args.workers == 1:
+        results = []
+        for row in rows:
+            results.append(run_row(row))
+            print(format_table(results[-1:]).split("\n")[-1], flush=True)
+    else:
+        with ProcessPoolExecutor(max_workers=args.workers) as pool:
+            results = list(pool.map(run_row, rows))
+    table = format_table(results)
+    print(table)
+    if args.out:
+        atomic_write(args.out, table + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
