@@ -7,8 +7,9 @@ Each row is one 10 s trial on the compiled engine (the paper's protocol: the RMS
 
 * the rate reading of the error (:data:`models.loop.config.SNN_RATES`);
 * the host's unwrapping of the axial estimate (``snn_unwrap``), with the default reading;
-* the disk's spin-up: its ramp's length over :data:`SPIN_UPS_S`, and the drone and the disk
-  already at speed at t = 0 (no spin-up in the trial);
+* the disk's spin-up: its ramp's length over :data:`SPIN_UPS_S`; the drone and the disk already
+  at speed at t = 0 (no spin-up in the trial); the disk at speed from t = 0 with the drone at
+  rest (a step of the speed);
 
 on two rigs (:data:`RIGS`), with the CPU path beside each spin-up for comparison. The columns:
 RMSE modulo 180° (spiking) or 360° (CPU) and modulo 360°, the 180° slips and the loss of track in
@@ -78,6 +79,8 @@ def study_rows(speeds=SPEEDS_DEG_S, rigs=tuple(RIGS), duration_s=10.0, readings=
                 add("spin-up", "at speed",
                     base.with_(path=path, disk=DiskSpec(speed_deg_s=float(speed), spin_up_s=0.0),
                                rate0_deg_s=float(speed)))
+                add("spin-up", "step, drone at rest",
+                    base.with_(path=path, disk=DiskSpec(speed_deg_s=float(speed), spin_up_s=0.0)))
     return rows
 
 
@@ -125,6 +128,7 @@ def main(argv=None):
     parser.add_argument("--speeds", type=float, nargs="+", default=None, help="disk speeds (°/s)")
     parser.add_argument("--rigs", nargs="+", choices=sorted(RIGS), default=None)
     parser.add_argument("--studies", nargs="+", choices=("rate", "unwrap", "spin-up"), default=None)
+    parser.add_argument("--variants", nargs="+", default=None, help="only the rows of these variants")
     parser.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     parser.add_argument("--out", default=None, help="also write the table to this file")
     args = parser.parse_args(argv)
@@ -137,6 +141,8 @@ def main(argv=None):
         rows = study_rows(speeds=args.speeds or SPEEDS_DEG_S, rigs=tuple(args.rigs or RIGS))
     if args.studies:
         rows = [row for row in rows if row[0]["study"] in args.studies]
+    if args.variants:
+        rows = [row for row in rows if row[0]["variant"] in args.variants]
     if args.workers == 1:
         results = []
         for row in rows:
