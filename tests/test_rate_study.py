@@ -36,3 +36,14 @@ def test_bad_input_is_one_line_and_exit_2(capsys):
         main(["--workers", "0"])
     assert stop.value.code == 2
     assert capsys.readouterr().err.strip().count("\n") == 0
+
+
+def test_the_coaxial_check_pairs_the_two_kernels_per_seed():
+    from models.loop.rate_study import GENERAL_LINE_COAXIAL, coaxial_rows
+
+    rows = coaxial_rows(1200.0, seeds=(0, 3))
+    assert [(labels["variant"], config["seed"]) for labels, config in rows] == [
+        ("seed 0", 0), ("seed 0", 0), ("seed 3", 3), ("seed 3", 3)]
+    coaxial, general = rows[0][1], rows[1][1]
+    assert not coaxial["disturbances"]["misalignment_on"]
+    assert all(general["disturbances"][key] == value for key, value in GENERAL_LINE_COAXIAL.items())

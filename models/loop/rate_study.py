@@ -19,6 +19,11 @@ lag behind the disk's speed (°/s) over the whole run.
 
 ``--quick`` runs 2 s trials (window 1 s) at one speed on the default rig: the same code path for
 the tests, no result to quote.
+
+``--coaxial-check`` measures instead whether the camera's general-line kernel, on a geometrically
+coaxial rig (:data:`GENERAL_LINE_COAXIAL`), draws the events of the coaxial kernel
+(:func:`kernel_difference`) and how far the closed loop's RMSE spreads over seeds with either
+(:func:`coaxial_rows`).
 """
 
 import sys
@@ -47,6 +52,16 @@ RIGS = {
 #: first 5 s were left out "to ignore initial transient effects"; neither it nor Dimitrova et al.
 #: 2020 (abstract) gives the wheel's ramp.
 SPIN_UPS_S = (2.0, 4.0, 8.0)
+
+#: The misalignment's ``low`` level of the sensitivity study: every offset and tilt 0, the disk at
+#: 0.5 m, focal length 199 px. Geometrically coaxial (the horizon through the image centre), but
+#: drawn by the camera's general-line kernel (``horizon_through_centre=False``).
+GENERAL_LINE_COAXIAL = {"misalignment_on": True, "disk_axis_offset_mm": 0.0, "disk_axis_tilt_deg": 0.0,
+                        "camera_offset_mm": 0.0, "camera_tilt_deg": 0.0, "disk_distance_m": 0.5,
+                        "focal_length_px": 199.0}
+
+#: Seeds of the coaxial check (:func:`coaxial_rows`) [chosen]: five, enough to show the spread.
+CHECK_SEEDS = (0, 1, 2, 3, 4)
 
 #: Speeds of the study (°/s): low, middle and the paper's highest tracked speed.
 SPEEDS_DEG_S = (400.0, 800.0, 1200.0)
@@ -82,6 +97,65 @@ def study_rows(speeds=SPEEDS_DEG_S, rigs=tuple(RIGS), duration_s=10.0, readings=
                 add("spin-up", "step, drone at rest",
                     base.with_(path=path, disk=DiskSpec(speed_deg_s=float(speed), spin_up_s=0.0)))
     return rows
+
+
+def coaxial_rows(speed_deg_s=1200.0, seeds=CHECK_SEEDS, duration_s=10.0):
+    """Rows of the coaxial check: the default spiking path with the coaxial camera and with the
+    general-line camera at :data:`GENERAL_LINE_COAXIAL`, for each seed."""
+    rows = []
+    for seed in seeds:
+        base = ClosedLoopConfig(path="snn", duration_s=duration_s, seed=int(seed),
+                                disk=DiskSpec(speed_deg_s=float(speed_deg_s)))
+        for rig, config in (("coaxial kernel", base), ("general-line kernel, r = 0", base.with_(**GENERAL_LINE_COAXIAL))):
+            rows.append(({"rig": rig, "speed": float(speed_deg_s), "study": "coaxial", "variant": f"seed {seed}",
+                          "path": "snn"}, config.to_dict()))
+    return rows
+
+
+def kernel_difference(speed_deg_s=1200.0, duration_s=10.0):
+    """Replay one closed-loop run's seen horizon (default spiking path, seed 0, linear between its
+    1 ms ticks at the 50 µs samples) through the coaxial camera and through the general-line
+    camera at :data:`GENERAL_LINE_COAXIAL`; count where their events differ.
+
+    Returns
+    -------
+    dict
+        ``events`` (each camera's total), ``ticks``, ``ticks_count_differs`` (ticks with a
+        different number of events), ``ticks_set_differs`` (ticks of equal counts whose events
+        differ as sets), ``events_compared`` (the events of the ticks of equal counts) and
+        ``events_t_differs`` (those of them whose time differs, each tick's events sorted by
+        time, x, y and polarity), ``max_t_difference_us`` the largest such difference (µs).
+    """
+    from models.engine.fast_vision import build_fast_parts
+    from models.loop.parts import build_parts
+    from models.loop.runner import run_closed_loop
+
+    base = ClosedLoopConfig(path="snn", duration_s=duration_s, disk=DiskSpec(speed_deg_s=float(speed_deg_s)))
+    result = run_closed_loop(base, parts=build_fast_parts(base))
+    seen = result.disk_true_deg - result.drone_true_deg
+    coaxial = build_parts(base).camera
+    general = build_parts(base.with_(**GENERAL_LINE_COAXIAL)).camera
+    out = {"events": [0, 0], "ticks": len(seen) - 1, "ticks_count_differs": 0, "ticks_set_differs": 0,
+           "events_t_differs": 0, "events_compared": 0, "max_t_difference_us": 0}
+    order = ["t", "x", "y", "p"]
+    for k in range(len(seen) - 1):
+        t_us = 1000.0 * k + 50.0 * np.arange(21)
+        angles = np.interp(t_us, [1000.0 * k, 1000.0 * (k + 1)], seen[k:k + 2])
+        a = coaxial.events_until(t_us.copy(), angles.copy())
+        b = general.events_until(t_us.copy(), angles.copy())
+        out["events"][0] += len(a)
+        out["events"][1] += len(b)
+        if len(a) != len(b):
+            out["ticks_count_differs"] += 1
+            continue
+        a, b = np.sort(a, order=order), np.sort(b, order=order)
+        if not np.array_equal(a, b):
+            out["ticks_set_differs"] += 1
+        out["events_compared"] += len(a)
+        dt = np.abs(a["t"].astype(np.int64) - b["t"].astype(np.int64))
+        out["events_t_differs"] += int(np.count_nonzero(dt))
+        out["max_t_difference_us"] = max(out["max_t_difference_us"], int(dt.max()) if len(dt) else 0)
+    return out
 
 
 def run_row(row, window_s=None):
@@ -129,12 +203,19 @@ def main(argv=None):
     parser.add_argument("--rigs", nargs="+", choices=sorted(RIGS), default=None)
     parser.add_argument("--studies", nargs="+", choices=("rate", "unwrap", "spin-up"), default=None)
     parser.add_argument("--variants", nargs="+", default=None, help="only the rows of these variants")
+    parser.add_argument("--coaxial-check", action="store_true",
+                        help="instead: the coaxial against the general-line camera at r = 0, seeds 0-4 and events")
     parser.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     parser.add_argument("--out", default=None, help="also write the table to this file")
     args = parser.parse_args(argv)
     if args.workers < 1:
         parser.error(f"--workers: must be >= 1 (got {args.workers})")
-    if args.quick:
+    if args.coaxial_check:
+        speed = (args.speeds or (1200.0,))[0]
+        duration = 2.0 if args.quick else 10.0
+        rows = coaxial_rows(speed, seeds=(0,) if args.quick else CHECK_SEEDS, duration_s=duration)
+        print(kernel_difference(speed, duration_s=duration), flush=True)
+    elif args.quick:
         rows = study_rows(speeds=args.speeds or (400.0,), rigs=tuple(args.rigs or ("default",)), duration_s=2.0,
                           spin_ups=(1.0,))
     else:
