@@ -70,16 +70,20 @@ SPEEDS_DEG_S = (400.0, 800.0, 1200.0)
 U_LIMIT = 3700.0
 
 
-def study_rows(speeds=SPEEDS_DEG_S, rigs=tuple(RIGS), duration_s=10.0, readings=SNN_RATES, spin_ups=SPIN_UPS_S):
-    """The rows of the study: a list of (labels dict, config dict)."""
+def study_rows(speeds=SPEEDS_DEG_S, rigs=tuple(RIGS), duration_s=10.0, readings=SNN_RATES, spin_ups=SPIN_UPS_S,
+               seed=0):
+    """The rows of the study: a list of (labels dict, config dict); a ``seed`` other than 0 is
+    named in each row's variant."""
     rows = []
     for rig in rigs:
         for speed in speeds:
-            base = ClosedLoopConfig(path="snn", duration_s=duration_s, disk=DiskSpec(speed_deg_s=float(speed)))
+            base = ClosedLoopConfig(path="snn", duration_s=duration_s, seed=int(seed),
+                                    disk=DiskSpec(speed_deg_s=float(speed)))
             base = base.with_(**RIGS[rig])
 
             def add(study, variant, config):
-                rows.append(({"rig": rig, "speed": float(speed), "study": study, "variant": variant,
+                rows.append(({"rig": rig, "speed": float(speed), "study": study,
+                              "variant": variant if seed == 0 else f"{variant}, seed {seed}",
                               "path": config.path}, config.to_dict()))
 
             for reading in readings:
@@ -203,6 +207,8 @@ def main(argv=None):
     parser.add_argument("--rigs", nargs="+", choices=sorted(RIGS), default=None)
     parser.add_argument("--studies", nargs="+", choices=("rate", "unwrap", "spin-up"), default=None)
     parser.add_argument("--variants", nargs="+", default=None, help="only the rows of these variants")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="seeds of the runs (default 0)")
+    parser.add_argument("--paths", nargs="+", choices=("snn", "cpu"), default=None, help="only these paths")
     parser.add_argument("--coaxial-check", action="store_true",
                         help="instead: the coaxial against the general-line camera at r = 0, seeds 0-4 and events")
     parser.add_argument("--workers", type=int, default=1, help="processes (default 1)")
@@ -219,11 +225,14 @@ def main(argv=None):
         rows = study_rows(speeds=args.speeds or (400.0,), rigs=tuple(args.rigs or ("default",)), duration_s=2.0,
                           spin_ups=(1.0,))
     else:
-        rows = study_rows(speeds=args.speeds or SPEEDS_DEG_S, rigs=tuple(args.rigs or RIGS))
+        rows = [row for seed in (args.seeds or (0,))
+                for row in study_rows(speeds=args.speeds or SPEEDS_DEG_S, rigs=tuple(args.rigs or RIGS), seed=seed)]
     if args.studies:
         rows = [row for row in rows if row[0]["study"] in args.studies]
     if args.variants:
-        rows = [row for row in rows if row[0]["variant"] in args.variants]
+        rows = [row for row in rows if row[0]["variant"].split(", seed ")[0] in args.variants]
+    if args.paths:
+        rows = [row for row in rows if row[0]["path"] in args.paths]
     if args.workers == 1:
         results = []
         for row in rows:
