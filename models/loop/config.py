@@ -294,7 +294,8 @@ class ClosedLoopConfig:
             raise ClosedLoopConfigError(
                 f"ClosedLoopConfig.controller: must be one of {CONTROLLERS} (got {self.controller!r})")
         if self.snn_rate not in SNN_RATES:
-            raise ClosedLoopConfigError(f"ClosedLoopConfig.snn_rate: must be one of {SNN_RATES} (got {self.snn_rate!r})")
+            raise ClosedLoopConfigError(
+                f"ClosedLoopConfig.snn_rate: must be one of {SNN_RATES} (got {self.snn_rate!r})")
         if not isinstance(self.snn_unwrap, bool):
             raise ClosedLoopConfigError(f"ClosedLoopConfig.snn_unwrap: must be True or False (got {self.snn_unwrap!r})")
         if self.readout not in READOUT_LATENCY_S:

@@ -110,7 +110,8 @@ def coaxial_rows(speed_deg_s=1200.0, seeds=CHECK_SEEDS, duration_s=10.0):
     for seed in seeds:
         base = ClosedLoopConfig(path="snn", duration_s=duration_s, seed=int(seed),
                                 disk=DiskSpec(speed_deg_s=float(speed_deg_s)))
-        for rig, config in (("coaxial kernel", base), ("general-line kernel, r = 0", base.with_(**GENERAL_LINE_COAXIAL))):
+        general = base.with_(**GENERAL_LINE_COAXIAL)
+        for rig, config in (("coaxial kernel", base), ("general-line kernel, r = 0", general)):
             rows.append(({"rig": rig, "speed": float(speed_deg_s), "study": "coaxial", "variant": f"seed {seed}",
                           "path": "snn"}, config.to_dict()))
     return rows
