@@ -164,3 +164,12 @@ def test_both_engines_build_the_path_with_the_configs_reading():
         assert parts.vision.rate_reading == "gyro" and parts.vision.unwrap is True
         assert parts.vision.gyro is parts.drone
 
+
+
+def test_a_path_moved_to_another_network_keeps_its_reading():
+    for kwargs in ({"rate_span_ms": 3}, {"rate_reading": "kalman", "unwrap": True}, {"rate_reading": "gyro"}):
+        path = SpikingVisionPath(RampNetwork(), gyro=Gyro(), **kwargs)
+        moved = path.on_network(RampNetwork())
+        assert (moved.rate_reading, moved.rate_span, moved.unwrap, moved.gyro) == (
+            path.rate_reading, path.rate_span, path.unwrap, path.gyro)
+    assert SpikingVisionPath(RampNetwork(), rate_span_ms=3).on_network(RampNetwork()).rate_span == 3

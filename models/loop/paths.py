@@ -146,6 +146,7 @@ class SpikingVisionPath:
     def __init__(self, snn, rate_span_ms=None, record_spikes=False, rate_reading=None, unwrap=False, gyro=None):
         self.snn = snn
         self.dt_us = float(getattr(snn, "dt_us", 50.0))
+        self.rate_span = None  # ticks of the finite difference, on the "difference_*" readings
         if rate_reading is None:
             self.rate_span = int(SNN_RATE_SPAN_MS if rate_span_ms is None else rate_span_ms)
             if self.rate_span < 1:
@@ -256,8 +257,10 @@ class SpikingVisionPath:
 
     def on_network(self, snn):
         """A path with this one's settings on another network (the compiled engine's)."""
-        return SpikingVisionPath(snn, record_spikes=self.record_spikes, rate_reading=self.rate_reading,
-                                 unwrap=self.unwrap, gyro=self.gyro)
+        by_span = self._difference is not None  # (any span, not only those of SNN_RATES)
+        return SpikingVisionPath(snn, rate_span_ms=self.rate_span, record_spikes=self.record_spikes,
+                                 rate_reading=None if by_span else self.rate_reading, unwrap=self.unwrap,
+                                 gyro=self.gyro)
 
     def _raw_window(self):
         """(ready times µs, axial angles °) of the raw estimates the moving average holds now:
