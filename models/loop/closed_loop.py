@@ -42,7 +42,8 @@ tests run the loop with stand-ins.
 
 :mod:`models.loop.config` holds the configuration and the constants, :mod:`models.loop.paths` the
 vision paths and the controllers' adapters, :mod:`models.loop.parts` the builder of the parts and
-:mod:`models.loop.runner` the runner; this module gathers their public names.
+:mod:`models.loop.runner` the runner; this module gathers their public names (documented where
+they are defined: it has no ``__all__`` of its own, so that they are not documented twice).
 """
 
 from models.loop.config import (CONTROLLERS, CPU_EVENT_TO_ESTIMATE_S, CPU_HOST_LATENCY_S, CPU_PROCESSING_S,
@@ -53,33 +54,3 @@ from models.loop.parts import LoopParts, build_parts
 from models.loop.paths import (CpuVisionPath, EncoderFeedbackPath, PdControllerAdapter, SpikingPdAdapter,
                                SpikingVisionPath)
 from models.loop.runner import ClosedLoopResult, run_closed_loop
-
-__all__ = [
-    "PATHS",
-    "CONTROLLERS",
-    "READOUT_LATENCY_S",
-    "PAPER_GAINS",
-    "USB_LATENCY_S",
-    "CPU_PROCESSING_S",
-    "CPU_HOST_LATENCY_S",
-    "CPU_EVENT_TO_ESTIMATE_S",
-    "ENCODER_RATE_WINDOW_S",
-    "SNN_RATE_SPAN_MS",
-    "SNN_RATES",
-    "LOOP_PERIOD_US",
-    "ClosedLoopConfigError",
-    "DiskSpec",
-    "HAND_TURNS",
-    "hand_turn_moves",
-    "SetPoint",
-    "ClosedLoopConfig",
-    "ClosedLoopResult",
-    "LoopParts",
-    "CpuVisionPath",
-    "SpikingVisionPath",
-    "EncoderFeedbackPath",
-    "PdControllerAdapter",
-    "SpikingPdAdapter",
-    "build_parts",
-    "run_closed_loop",
-]
