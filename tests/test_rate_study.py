@@ -12,9 +12,12 @@ def test_the_rows_change_one_thing_from_the_default_spiking_path():
     rate_rows = [config for labels, config in rows if labels["study"] == "rate"]
     assert [config.get("snn_rate", "difference_10ms") for config in rate_rows] == list(SNN_RATES)
     assert rate_rows[SNN_RATES.index("difference_10ms")] == default
+    unwrap_rows = [config for labels, config in rows if labels["study"] == "unwrap"]
+    assert [config.get("snn_rate", "difference_10ms") for config in unwrap_rows] == list(SNN_RATES)
+    assert all(config["snn_unwrap"] is True for config in unwrap_rows)
     for labels, config in rows:
         changed = {key for key in config if config[key] != default.get(key)} | (set(default) - set(config))
-        expected = {"rate": {"snn_rate"}, "unwrap": {"snn_unwrap"}}.get(labels["study"])
+        expected = {"rate": {"snn_rate"}, "unwrap": {"snn_rate", "snn_unwrap"}}.get(labels["study"])
         if expected is not None:
             assert changed <= expected
         else:  # the spin-up rows: the disk, and the drone's start or the path

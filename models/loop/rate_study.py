@@ -6,7 +6,7 @@ Each row is one 10 s trial on the compiled engine (the paper's protocol: the RMS
 5 s), for one change from the twin's spiking path at a time:
 
 * the rate reading of the error (:data:`models.loop.config.SNN_RATES`);
-* the host's unwrapping of the axial estimate (``snn_unwrap``), with the default reading;
+* the host's unwrapping of the axial estimate (``snn_unwrap``), with each rate reading;
 * the disk's spin-up: its ramp's length over :data:`SPIN_UPS_S`; the drone and the disk already
   at speed at t = 0 (no spin-up in the trial); the disk at speed from t = 0 with the drone at
   rest (a step of the speed);
@@ -88,7 +88,8 @@ def study_rows(speeds=SPEEDS_DEG_S, rigs=tuple(RIGS), duration_s=10.0, readings=
 
             for reading in readings:
                 add("rate", reading, base.with_(snn_rate=reading))
-            add("unwrap", "difference_10ms + unwrap", base.with_(snn_unwrap=True))
+            for reading in readings:
+                add("unwrap", f"{reading} + unwrap", base.with_(snn_rate=reading, snn_unwrap=True))
             for path in ("snn", "cpu"):
                 for spin_up in spin_ups:
                     if path == "snn" and spin_up == 4.0:
