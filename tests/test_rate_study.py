@@ -50,3 +50,10 @@ def test_the_coaxial_check_pairs_the_two_kernels_per_seed():
     coaxial, general = rows[0][1], rows[1][1]
     assert not coaxial["disturbances"]["misalignment_on"]
     assert all(general["disturbances"][key] == value for key, value in GENERAL_LINE_COAXIAL.items())
+
+
+def test_the_trace_reports_the_wrapped_and_the_unwrapped_run(capsys):
+    assert main(["--trace", "--quick", "--speeds", "800"]) == 0
+    lines = [line for line in capsys.readouterr().out.splitlines() if "snn_unwrap=" in line]
+    assert [("snn_unwrap=False" in line, "snn_unwrap=True" in line) for line in lines] == [(True, False), (False, True)]
+    assert all("'intervals'" in line and "'max_lag_deg'" in line for line in lines)

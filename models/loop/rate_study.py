@@ -20,6 +20,9 @@ lag behind the disk's speed (°/s) over the whole run.
 ``--quick`` runs 2 s trials (window 1 s) at one speed on the default rig: the same code path for
 the tests, no result to quote.
 
+``--trace`` prints instead where the loop first falls 90° behind the disk and what the command
+does there, with the estimate wrapped and unwrapped (:func:`slip_trace`).
+
 ``--coaxial-check`` measures instead whether the camera's general-line kernel, on a geometrically
 coaxial rig (:data:`GENERAL_LINE_COAXIAL`), draws the events of the coaxial kernel
 (:func:`kernel_difference`) and how far the closed loop's RMSE spreads over seeds with either
@@ -164,6 +167,43 @@ def kernel_difference(speed_deg_s=1200.0, duration_s=10.0):
     return out
 
 
+def slip_trace(config):
+    """Where a run first falls 90° behind the disk, and what the loop does there and after.
+
+    Returns
+    -------
+    dict
+        ``first_lag_90_s`` (s, None if never), the disk's and the drone's rates there (°/s),
+        ``estimate_deg`` and ``command_u`` at the 30 ticks from there (every 5th), ``max_lag_deg``
+        and ``max_lag_s``, and per interval (0-2, 2-4, 4-5, 5-10 s) the lag gained (°) and the
+        fraction of ticks with the command at its limit.
+    """
+    from models.engine.fast_vision import build_fast_parts
+    from models.loop.runner import run_closed_loop
+
+    config = ClosedLoopConfig.from_dict(config) if isinstance(config, dict) else config
+    result = run_closed_loop(config, parts=build_fast_parts(config))
+    t = result.t_s
+    lag = result.disk_true_deg - result.drone_true_deg
+    over = np.flatnonzero(np.abs(lag) > 90.0)
+    out = {"max_lag_deg": float(lag.max()), "max_lag_s": float(t[int(np.argmax(lag))]), "first_lag_90_s": None}
+    if len(over):
+        k = int(over[0])
+        out.update(first_lag_90_s=float(t[k]), disk_rate_deg_s=float(np.gradient(result.disk_true_deg, t)[k]),
+                   drone_rate_deg_s=float(np.gradient(result.drone_true_deg, t)[k]),
+                   estimate_deg=[round(float(v), 1) for v in result.estimate_deg[k:k + 30:5]],
+                   command_u=[round(float(v)) for v in result.command_u[k:k + 30:5]])
+    intervals = {}
+    for start, stop in ((0.0, 2.0), (2.0, 4.0), (4.0, 5.0), (5.0, float(config.duration_s))):
+        inside = (t >= start) & (t < stop)
+        if inside.sum() > 1:
+            intervals[f"{start:g}-{stop:g} s"] = {
+                "lag_gained_deg": round(float(lag[inside][-1] - lag[inside][0])),
+                "saturated": round(float(np.mean(np.abs(result.command_u[inside]) >= U_LIMIT * (1 - 1e-9))), 3)}
+    out["intervals"] = intervals
+    return out
+
+
 def run_row(row, window_s=None):
     """Run one row on the compiled engine; its labels with the measured columns."""
     from models.engine.fast_vision import closed_loop_trial
@@ -213,11 +253,22 @@ def main(argv=None):
     parser.add_argument("--paths", nargs="+", choices=("snn", "cpu"), default=None, help="only these paths")
     parser.add_argument("--coaxial-check", action="store_true",
                         help="instead: the coaxial against the general-line camera at r = 0, seeds 0-4 and events")
+    parser.add_argument("--trace", action="store_true",
+                        help="instead: where the loop first falls 90° behind (first speed and rig), "
+                             "wrapped and unwrapped")
     parser.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     parser.add_argument("--out", default=None, help="also write the table to this file")
     args = parser.parse_args(argv)
     if args.workers < 1:
         parser.error(f"--workers: must be >= 1 (got {args.workers})")
+    if args.trace:
+        speed = (args.speeds or (1200.0,))[0]
+        rig = (args.rigs or ("vibration_high",))[0]
+        for unwrap in (False, True):
+            config = ClosedLoopConfig(path="snn", duration_s=2.0 if args.quick else 10.0,
+                                      disk=DiskSpec(speed_deg_s=speed)).with_(**RIGS[rig], snn_unwrap=unwrap)
+            print(f"{rig}, {speed:g} °/s, snn_unwrap={unwrap}: {slip_trace(config)}", flush=True)
+        return 0
     if args.coaxial_check:
         speed = (args.speeds or (1200.0,))[0]
         duration = 2.0 if args.quick else 10.0
