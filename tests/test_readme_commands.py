@@ -1,7 +1,7 @@
 """Every command of README.md's table answers ``--help``: the module exists, its parser builds,
 and its usage line names the command as the README does. Quick runs of each are tested beside
 their modules (tests/test_reproduce_cli.py, test_hough_cli.py, test_camera.py,
-test_vision_accuracy.py, test_adaptation.py, test_loihi_plain_brian2.py)."""
+test_vision_accuracy.py, test_adaptation.py, test_loihi_plain_brian2.py, test_rate_study.py)."""
 
 import re
 import subprocess
@@ -24,7 +24,7 @@ def readme_modules():
 
 
 def test_the_readme_lists_the_promised_commands():
-    assert readme_modules() == ["models.reproduce", "plant.camera", "models.hough", "models.vision_accuracy",
+    assert readme_modules() == ["models.reproduce", "models.loop.rate_study", "plant.camera", "models.hough", "models.vision_accuracy",
                                 "models.adaptation", "loihi_constraints", "benchmarks"]
 
 
