@@ -10,8 +10,8 @@ all in a segment (or a call) while the horizon stays in the pixel's *safe interv
 over which its intensity provably stays strictly between its two levels (:func:`_safe_reach`).
 The events are then put into :func:`advance`'s order (:func:`plant.camera.ordering.order_events`).
 Where the horizon moves fast relative to the sampling (1 ms samples at 300 °/s and more)
-:func:`advance`'s cheaper visits win, so :func:`plant.camera.step.step` switches to it there and
-back; :func:`advance` alone is also the reference (``EventCamera._one_pass = False``); the tests
+:func:`advance`'s cheaper visits win, so :func:`plant.camera.step.step_by_segment` switches to it
+there and back; :func:`advance` alone is also the reference (``EventCamera._one_pass = False``); the tests
 check that both give the same events, switches included.
 """
 
@@ -143,11 +143,24 @@ def start_one_pass(state, safe, scene_intensity, theta, ramp_width, dark, bright
 
 @njit(cache=True, error_model="numpy")
 def _grow(buffer, n, capacity):
-    """``buffer`` with room for ``capacity`` entries, its first ``n`` kept."""
+    """``buffer`` (one-dimensional) with room for ``capacity`` entries, its first ``n`` kept."""
     if capacity <= buffer.shape[0]:
         return buffer
-    grown = np.empty((capacity,) + buffer.shape[1:], dtype=buffer.dtype)
-    grown[:n] = buffer[:n]
+    grown = np.empty(capacity, dtype=buffer.dtype)
+    for i in range(n):      # (element by element: a slice assignment compiles its shape checks, seconds)
+        grown[i] = buffer[i]
+    return grown
+
+
+@njit(cache=True, error_model="numpy")
+def _grow_rows(buffer, n, capacity):
+    """``buffer`` (two-dimensional) with room for ``capacity`` rows, its first ``n`` kept."""
+    if capacity <= buffer.shape[0]:
+        return buffer
+    grown = np.empty((capacity, buffer.shape[1]), dtype=buffer.dtype)
+    for i in range(n):
+        for j in range(buffer.shape[1]):
+            grown[i, j] = buffer[i, j]
     return grown
 
 
@@ -286,7 +299,7 @@ def advance_call(seg_t, seg_theta, state, safe, band_alpha, band_pixels, band_of
     # 3. Each candidate walks the segments.
     new_pending = lists[2]
     n_new_pending = 0
-    n_gen = 0
+    n_gen = np.int64(0)      # (not a literal: one compiled version of the helpers it is passed to)
     c = 0
     while c < n_candidates:
         # Room for the next pixels' events, grown here (outside the pixel loop) when needed.
@@ -294,7 +307,7 @@ def advance_call(seg_t, seg_theta, state, safe, band_alpha, band_pixels, band_of
         if free < walk_bound:
             capacity = max(2 * gen_t.shape[0], n_gen + 64 * walk_bound + 1024)
             gen_t = _grow(gen_t, n_gen, capacity)
-            gen_code = _grow(gen_code, n_gen, capacity)
+            gen_code = _grow_rows(gen_code, n_gen, capacity)
             gen_p = _grow(gen_p, n_gen, capacity)
             free = gen_t.shape[0] - n_gen
         c_stop = min(n_candidates, c + free // walk_bound)

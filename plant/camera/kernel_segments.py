@@ -134,7 +134,7 @@ def advance(seg_t, seg_theta, state, band_alpha, band_pixels, band_offsets, band
     more than the model itself. For the same reason the buffers are grown once per segment, for
     the most events the segment can give, never inside the pixel loops.
     """
-    n_out = 0
+    n_out = np.int64(0)      # (not a literal: one compiled version of the helpers it is passed to)
     n_bands = band_offsets.shape[0] - 1
     range_lo = np.empty(2 * n_bands, dtype=np.int64)
     range_hi = np.empty(2 * n_bands, dtype=np.int64)

@@ -134,7 +134,8 @@ def order_events(gen_t, gen_code, n_gen, n_seg):
                     order[begin + tick_counts[k]] = e
                     tick_counts[k] += 1
             else:
-                segment_ticks = np.empty(m, dtype=np.int64)
+                # (as floats, exact below 2**53 µs: the one merge sort the camera's other kernels compile)
+                segment_ticks = np.empty(m, dtype=np.float64)
                 for a in range(m):
                     segment_ticks[a] = ticks[segment[a]]
                 by_tick = np.argsort(segment_ticks, kind="mergesort")

@@ -93,7 +93,8 @@ class EventCamera:
 
     #: Which kernels advance the pixels: :func:`plant.camera.step.step`, which runs the one-pass
     #: kernel (:func:`plant.camera.kernel_one_pass.advance_call`) or, where the horizon moves fast between
-    #: samples, the segment-by-segment one; or, when False, the segment-by-segment kernel
+    #: samples, :func:`plant.camera.step.step_by_segment` with the segment-by-segment one (compiled only
+    #: when a call first needs it); or, when False, the segment-by-segment kernel
     #: (:func:`plant.camera.kernel_segments.advance`) alone, the reference (set on an instance before its
     #: first call). Both give the same events.
     _one_pass = True
@@ -273,10 +274,16 @@ class EventCamera:
             return self._events_by_segment(t, angle)
         t_end = float(t[-1])
         noise_t, noise_pixel, noise_p = self._noise_window(float(t[0]), t_end)
-        code, index, events, self._queue, self._buffer_t, self._buffer_pixel, self._buffer_p = step.step(
-            t, angle, self._state, self._safe, self._band_alpha, self._band_codes, self._band_offsets,
-            self._band_delta, self._pixel_ints, self._lists, self._counters, self._floats, noise_t, noise_pixel,
-            noise_p, self._queue, self._buffer_t, self._buffer_pixel, self._buffer_p)
+        arguments = (t, angle, self._state, self._safe, self._band_alpha, self._band_codes, self._band_offsets,
+                     self._band_delta, self._pixel_ints, self._lists, self._counters, self._floats, noise_t,
+                     noise_pixel, noise_p, self._queue, self._buffer_t, self._buffer_pixel, self._buffer_p)
+        # step.step runs the one-pass kernel alone (the segment-by-segment one is compiled only on
+        # the first call that needs it, by step.step_by_segment)
+        kernel = step.step if self._floats[step.F_BY_SEGMENT] == 0.0 else step.step_by_segment
+        code, index, events, self._queue, self._buffer_t, self._buffer_pixel, self._buffer_p = kernel(*arguments)
+        if code == step.STEP_BY_SEGMENT:
+            code, index, events, self._queue, self._buffer_t, self._buffer_pixel, self._buffer_p = \
+                step.step_by_segment(*arguments)
         if code:
             raise ParameterError(self._trajectory_problem(code, index, t, angle))
         self._time_us = t_end

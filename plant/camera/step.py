@@ -1,10 +1,13 @@
 """One call of the camera on the coaxial rig, in one dispatch: which kernel, then the read-out.
 
 :func:`step` checks and cuts the trajectory (:mod:`plant.camera.trajectory`), advances the pixels
-with the one-pass kernel (:mod:`plant.camera.kernel_one_pass`) or, where the horizon moves fast
-between samples, the segment-by-segment one (:mod:`plant.camera.kernel_segments`), and sends the
-events with the noise through the read-out bus (:mod:`plant.camera.readout`). Both kernels give the
-same events, in the same order, so the switch changes nothing but the speed.
+with the one-pass kernel (:mod:`plant.camera.kernel_one_pass`), and sends the events with the
+noise through the read-out bus (:mod:`plant.camera.readout`). Where the horizon moves fast between
+samples the caller runs :func:`step_by_segment` instead, which switches to the segment-by-segment
+kernel (:mod:`plant.camera.kernel_segments`) and back. Both kernels give the same events, in the
+same order, so the switch changes nothing but the speed. The two entry points are there for the
+compile time: a run that never needs the segment-by-segment kernel (the closed loop, where the
+drone follows the disk) never compiles it (7 CPU s of a cold start).
 """
 
 import math
@@ -18,7 +21,7 @@ from plant.camera.readout import finish
 from plant.camera.trajectory import TRAJECTORY_OK, prepare_trajectory
 from plant.events import EVENT_DTYPE
 
-__all__ = ["step", "STEP_FLOATS", "BY_SEGMENT_ABOVE_RAD", "F_THETA", "F_LAST_ANGLE"]
+__all__ = ["step", "step_by_segment", "STEP_BY_SEGMENT", "STEP_FLOATS", "BY_SEGMENT_ABOVE_RAD", "F_THETA", "F_LAST_ANGLE"]
 
 #: The event record the kernels write (:data:`plant.events.EVENT_DTYPE`).
 EVENT_RECORD = EVENT_DTYPE
@@ -38,43 +41,21 @@ _F_MAX_SEGMENT, _F_BUS_INTERVAL, _F_CAPACITY, _F_THETA, _F_LAST_ANGLE, _F_BUS_LA
 #: below half of it (hysteresis: a switch converts the state of all pixels, about 1 ms).
 BY_SEGMENT_ABOVE_RAD = math.radians(0.1)
 _MOTION_WEIGHT = 0.125
-#: Where :func:`step` keeps the unwrapped horizon angle (rad) and the caller's last angle (degrees).
-F_THETA, F_LAST_ANGLE = _F_THETA, _F_LAST_ANGLE
+#: Where :func:`step` keeps the unwrapped horizon angle (rad), the caller's last angle (degrees) and
+#: whether the segment-by-segment kernel runs (nonzero).
+F_THETA, F_LAST_ANGLE, F_BY_SEGMENT = _F_THETA, _F_LAST_ANGLE, _F_BY_SEGMENT
 #: Smallest event buffer :func:`step` starts a call with (events; grown when too small).
 _MIN_CAPACITY = 1024
 
 
+#: What :func:`step` returns instead of a trajectory code when the call is one for the
+#: segment-by-segment kernel: nothing has changed, and the caller runs :func:`step_by_segment`.
+STEP_BY_SEGMENT = -1
+
+
 @njit(cache=True, error_model="numpy")
-def step(t, angle_deg, state, safe, band_alpha, band_pixels, band_offsets, band_delta, pixel_ints, lists,
-         counters, floats, noise_t, noise_pixel, noise_p, queue, buffer_t, buffer_pixel, buffer_p):
-    """One call of :meth:`plant.camera.EventCamera.events_until` after its argument checks, in one dispatch.
-
-    Checks the trajectory and cuts it into segments (:func:`prepare_trajectory`), advances the
-    pixels (:func:`advance_call`, or :func:`advance` while the horizon sweeps more than
-    :data:`BY_SEGMENT_ABOVE_RAD` per segment: the state is converted at each switch,
-    :func:`to_segment_by_segment`, :func:`to_one_pass`; the events are the same either way), merges
-    the noise and sends everything through the read-out bus (:func:`finish`). ``floats`` holds
-    :data:`STEP_FLOATS` (the running values are updated); ``queue`` the events waiting on the bus,
-    one row (output time, pixel code, polarity) each.
-
-    Returns
-    -------
-    code, index : int
-        :data:`TRAJECTORY_OK`, or the trajectory's problem and where (then nothing has changed).
-    events : numpy.ndarray
-        The call's events (:data:`plant.events.EVENT_DTYPE`).
-    queue : float64 array, shape (n, 3)
-        The events still waiting on the bus.
-    buffer_t, buffer_pixel, buffer_p : arrays
-        :func:`advance`'s event buffers (given, grown when too small, and kept by the caller:
-        fresh memory for every call of a few MB would cost its page faults each time).
-    """
-    code, index, seg_t, seg_theta = prepare_trajectory(t, angle_deg, floats[_F_THETA], floats[_F_LAST_ANGLE],
-                                                       floats[_F_MAX_SEGMENT])
-    if code != TRAJECTORY_OK:
-        return code, index, np.empty(0, dtype=EVENT_RECORD), queue, buffer_t, buffer_pixel, buffer_p
-    capacity = int(floats[_F_CAPACITY])
-    # Which kernel: by the horizon's sweep per call (a running mean), with hysteresis.
+def _running_motion(seg_theta, floats):
+    """The running mean of the horizon's sweep per trajectory segment (rad) with this call's."""
     low = seg_theta[0]
     high = seg_theta[0]
     for k in range(seg_theta.shape[0]):
@@ -83,30 +64,26 @@ def step(t, angle_deg, state, safe, band_alpha, band_pixels, band_offsets, band_
     motion = (high - low) / (seg_theta.shape[0] - 1)
     if floats[_F_MOTION] == floats[_F_MOTION]:      # (NaN before the first call: no mean yet)
         motion = floats[_F_MOTION] + (motion - floats[_F_MOTION]) * _MOTION_WEIGHT
-    floats[_F_MOTION] = motion
-    ramp_width = floats[2]
-    dark = floats[3]
-    bright = floats[4]
-    if floats[_F_BY_SEGMENT] == 0.0 and motion > BY_SEGMENT_ABOVE_RAD:
-        to_segment_by_segment(state, lists, pixel_ints, counters, floats[_F_THETA], ramp_width, dark, bright)
-        floats[_F_BY_SEGMENT] = 1.0
-    elif floats[_F_BY_SEGMENT] != 0.0 and motion < 0.5 * BY_SEGMENT_ABOVE_RAD:
-        to_one_pass(state, safe, lists, pixel_ints, counters, floats[_F_THETA], ramp_width, dark, bright)
-        floats[_F_BY_SEGMENT] = 0.0
-    if floats[_F_BY_SEGMENT] != 0.0:
-        buffer_t, buffer_pixel, buffer_p, n_signal = advance(
-            seg_t, seg_theta, state, band_alpha, band_pixels, band_offsets, band_delta, floats[0], floats[1] != 0.0,
-            ramp_width, dark, bright, lists[0], counters, int(floats[5]), buffer_t, buffer_pixel, buffer_p,
-            np.empty(seg_t.shape[0], dtype=np.int64))
-        out_t = buffer_t
-        out_pixel = buffer_pixel
-        out_p = buffer_p
-    else:
-        _, _, _, out_t, out_pixel, out_p, n_signal = advance_call(
-            seg_t, seg_theta, state, safe, band_alpha, band_pixels, band_offsets, band_delta, pixel_ints, lists,
-            counters, floats, np.empty(capacity, dtype=np.float64), np.empty((capacity, 3), dtype=np.int64),
-            np.empty(capacity, dtype=np.int8), np.empty(0, dtype=np.float64), np.empty(0, dtype=np.int64),
-            np.empty(0, dtype=np.int8))
+    return motion
+
+
+@njit(cache=True, error_model="numpy")
+def _one_pass(seg_t, seg_theta, state, safe, band_alpha, band_pixels, band_offsets, band_delta, pixel_ints, lists,
+              counters, floats):
+    """The call's events from :func:`advance_call`: ``(t, pixel, p, n)``."""
+    capacity = int(floats[_F_CAPACITY])
+    _, _, _, out_t, out_pixel, out_p, n_signal = advance_call(
+        seg_t, seg_theta, state, safe, band_alpha, band_pixels, band_offsets, band_delta, pixel_ints, lists,
+        counters, floats, np.empty(capacity, dtype=np.float64), np.empty((capacity, 3), dtype=np.int64),
+        np.empty(capacity, dtype=np.int8), np.empty(0, dtype=np.float64), np.empty(0, dtype=np.int64),
+        np.empty(0, dtype=np.int8))
+    return out_t, out_pixel, out_p, n_signal
+
+
+@njit(cache=True, error_model="numpy")
+def _read_out(t, angle_deg, seg_theta, out_t, out_pixel, out_p, n_signal, floats, noise_t, noise_pixel, noise_p,
+              queue):
+    """Merge the call's events with the noise and the waiting ones, through the bus: ``(events, queue)``."""
     # The next call's buffers: room for twice this call's events (they are grown when too small).
     floats[_F_CAPACITY] = max(_MIN_CAPACITY, 2 * n_signal)
     n_queue = queue.shape[0]
@@ -130,5 +107,89 @@ def step(t, angle_deg, state, safe, band_alpha, band_pixels, band_offsets, band_
         new_queue[k, 2] = new_p[k]
     floats[_F_THETA] = seg_theta[seg_theta.shape[0] - 1]
     floats[_F_LAST_ANGLE] = angle_deg[angle_deg.shape[0] - 1]
-    return TRAJECTORY_OK, 0, events[:n_out], new_queue, buffer_t, buffer_pixel, buffer_p
+    return events[:n_out], new_queue
 
+
+@njit(cache=True, error_model="numpy")
+def step(t, angle_deg, state, safe, band_alpha, band_pixels, band_offsets, band_delta, pixel_ints, lists,
+         counters, floats, noise_t, noise_pixel, noise_p, queue, buffer_t, buffer_pixel, buffer_p):
+    """One call of :meth:`plant.camera.EventCamera.events_until` after its argument checks, in one dispatch.
+
+    Checks the trajectory and cuts it into segments (:func:`prepare_trajectory`), advances the
+    pixels with :func:`advance_call`, merges the noise and sends everything through the read-out
+    bus (:func:`finish`). ``floats`` holds :data:`STEP_FLOATS` (the running values are updated);
+    ``queue`` the events waiting on the bus, one row (output time, pixel code, polarity) each.
+    A call for the segment-by-segment kernel (the rule of :func:`step_by_segment`, which runs it)
+    changes nothing and returns :data:`STEP_BY_SEGMENT`: so that a run that never needs
+    :func:`advance` never compiles it (a cold start saves its compile time).
+
+    Returns
+    -------
+    code, index : int
+        :data:`TRAJECTORY_OK`, :data:`STEP_BY_SEGMENT`, or the trajectory's problem and where
+        (then nothing has changed).
+    events : numpy.ndarray
+        The call's events (:data:`plant.events.EVENT_DTYPE`).
+    queue : float64 array, shape (n, 3)
+        The events still waiting on the bus.
+    buffer_t, buffer_pixel, buffer_p : arrays
+        :func:`step_by_segment`'s event buffers, as given.
+    """
+    code, index, seg_t, seg_theta = prepare_trajectory(t, angle_deg, floats[_F_THETA], floats[_F_LAST_ANGLE],
+                                                       floats[_F_MAX_SEGMENT])
+    if code != TRAJECTORY_OK:
+        return code, index, np.empty(0, dtype=EVENT_RECORD), queue, buffer_t, buffer_pixel, buffer_p
+    motion = _running_motion(seg_theta, floats)
+    if floats[_F_BY_SEGMENT] != 0.0 or motion > BY_SEGMENT_ABOVE_RAD:
+        return STEP_BY_SEGMENT, 0, np.empty(0, dtype=EVENT_RECORD), queue, buffer_t, buffer_pixel, buffer_p
+    floats[_F_MOTION] = motion
+    out_t, out_pixel, out_p, n_signal = _one_pass(seg_t, seg_theta, state, safe, band_alpha, band_pixels,
+                                                  band_offsets, band_delta, pixel_ints, lists, counters, floats)
+    events, new_queue = _read_out(t, angle_deg, seg_theta, out_t, out_pixel, out_p, n_signal, floats, noise_t,
+                                  noise_pixel, noise_p, queue)
+    return TRAJECTORY_OK, 0, events, new_queue, buffer_t, buffer_pixel, buffer_p
+
+
+@njit(cache=True, error_model="numpy")
+def step_by_segment(t, angle_deg, state, safe, band_alpha, band_pixels, band_offsets, band_delta, pixel_ints, lists,
+                    counters, floats, noise_t, noise_pixel, noise_p, queue, buffer_t, buffer_pixel, buffer_p):
+    """:func:`step` with the choice of kernel: the call where :func:`step` returns :data:`STEP_BY_SEGMENT`.
+
+    Advances the pixels with :func:`advance_call`, or :func:`advance` while the horizon sweeps
+    more than :data:`BY_SEGMENT_ABOVE_RAD` per segment (the state is converted at each switch,
+    :func:`to_segment_by_segment`, :func:`to_one_pass`; the events are the same either way).
+    Arguments and returns as :func:`step`'s (never :data:`STEP_BY_SEGMENT`); ``buffer_t``,
+    ``buffer_pixel``, ``buffer_p`` are :func:`advance`'s event buffers (given, grown when too
+    small, and kept by the caller: fresh memory for every call of a few MB would cost its page
+    faults each time).
+    """
+    code, index, seg_t, seg_theta = prepare_trajectory(t, angle_deg, floats[_F_THETA], floats[_F_LAST_ANGLE],
+                                                       floats[_F_MAX_SEGMENT])
+    if code != TRAJECTORY_OK:
+        return code, index, np.empty(0, dtype=EVENT_RECORD), queue, buffer_t, buffer_pixel, buffer_p
+    # Which kernel: by the horizon's sweep per call (a running mean), with hysteresis.
+    motion = _running_motion(seg_theta, floats)
+    floats[_F_MOTION] = motion
+    ramp_width = floats[2]
+    dark = floats[3]
+    bright = floats[4]
+    if floats[_F_BY_SEGMENT] == 0.0 and motion > BY_SEGMENT_ABOVE_RAD:
+        to_segment_by_segment(state, lists, pixel_ints, counters, floats[_F_THETA], ramp_width, dark, bright)
+        floats[_F_BY_SEGMENT] = 1.0
+    elif floats[_F_BY_SEGMENT] != 0.0 and motion < 0.5 * BY_SEGMENT_ABOVE_RAD:
+        to_one_pass(state, safe, lists, pixel_ints, counters, floats[_F_THETA], ramp_width, dark, bright)
+        floats[_F_BY_SEGMENT] = 0.0
+    if floats[_F_BY_SEGMENT] != 0.0:
+        buffer_t, buffer_pixel, buffer_p, n_signal = advance(
+            seg_t, seg_theta, state, band_alpha, band_pixels, band_offsets, band_delta, floats[0], floats[1] != 0.0,
+            ramp_width, dark, bright, lists[0], counters, int(floats[5]), buffer_t, buffer_pixel, buffer_p,
+            np.empty(seg_t.shape[0], dtype=np.int64))
+        out_t = buffer_t
+        out_pixel = buffer_pixel
+        out_p = buffer_p
+    else:
+        out_t, out_pixel, out_p, n_signal = _one_pass(seg_t, seg_theta, state, safe, band_alpha, band_pixels,
+                                                      band_offsets, band_delta, pixel_ints, lists, counters, floats)
+    events, new_queue = _read_out(t, angle_deg, seg_theta, out_t, out_pixel, out_p, n_signal, floats, noise_t,
+                                  noise_pixel, noise_p, queue)
+    return TRAJECTORY_OK, 0, events, new_queue, buffer_t, buffer_pixel, buffer_p
