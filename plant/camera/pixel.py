@@ -29,8 +29,10 @@ the image centre (:func:`polar_crossing`, whose segments are cut into pieces by
 (:func:`line_crossing`). Each kernel passes its crossing function and that function's numbers (a
 tuple) to :func:`piece_event`.
 
-Every helper is compiled with ``inline="always"`` (Numba inlines it into the kernel before
-typing) and takes and returns only numbers: Numba counts references to every array passed to a
+Every helper but :func:`polar_event` is compiled with ``inline="always"`` (Numba inlines it into
+the kernel before typing); :func:`polar_event`, the largest, is compiled once for both kernels
+that call it (a cold start saves the compile of a second copy; measured, no slower). Each takes
+and returns only numbers: Numba counts references to every array passed to a
 function, with an atomic operation per call, which cost more than the model itself (helpers that
 wrote the events into the kernel's buffers made the camera 10-25 % slower). The kernel writes
 each event into its own buffers.
@@ -38,6 +40,7 @@ each event into its own buffers.
 
 import math
 
+import numpy as np
 from numba import njit
 
 __all__ = ["intensity_of_distance", "deferred_event", "piece_event", "segment_turns", "next_piece", "polar_geometry",
@@ -438,13 +441,14 @@ def segment_walk(ta, x_a, intensity_a, no_geometry):
     :func:`line_source`); ``intensity_a``: the pixel's intensity there; ``no_geometry``: a value
     of the type of the source's crossing numbers.
     """
-    return (0, False, 3, ta, ta, x_a, intensity_a, ta, x_a, 0.0, intensity_a, no_geometry)
+    # (np.int64: a literal 0 would give the state a type of its own, compiled once more)
+    return (np.int64(0), False, 3, ta, ta, x_a, intensity_a, ta, x_a, 0.0, intensity_a, no_geometry)
 
 
 @njit(inline="always", error_model="numpy")
 def constant_walk(ta, tb, intensity, no_geometry):
     """The state of :func:`segment_event` for a segment ``[ta, tb)`` of constant intensity (one piece)."""
-    return (0, True, 0, ta, ta, 0.0, intensity, tb, 0.0, 0.0, intensity, no_geometry)
+    return (np.int64(0), True, 0, ta, ta, 0.0, intensity, tb, 0.0, 0.0, intensity, no_geometry)
 
 
 @njit(inline="always", error_model="numpy")
@@ -495,7 +499,7 @@ def segment_event(walk, source, ref, ready, gain_on, gain_off, drop, refractory,
         phase = 3
 
 
-@njit(inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def polar_event(walk, source, ref, ready, gain_on, gain_off, drop, refractory):
     """:func:`segment_event` for a horizon through the centre (a :func:`polar_source`)."""
     return segment_event(walk, source, ref, ready, gain_on, gain_off, drop, refractory, polar_piece_end,

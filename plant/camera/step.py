@@ -53,7 +53,7 @@ _MIN_CAPACITY = 1024
 STEP_BY_SEGMENT = -1
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _running_motion(seg_theta, floats):
     """The running mean of the horizon's sweep per trajectory segment (rad) with this call's."""
     low = seg_theta[0]
@@ -67,7 +67,7 @@ def _running_motion(seg_theta, floats):
     return motion
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _one_pass(seg_t, seg_theta, state, safe, band_alpha, band_pixels, band_offsets, band_delta, pixel_ints, lists,
               counters, floats):
     """The call's events from :func:`advance_call`: ``(t, pixel, p, n)``."""
@@ -80,7 +80,7 @@ def _one_pass(seg_t, seg_theta, state, safe, band_alpha, band_pixels, band_offse
     return out_t, out_pixel, out_p, n_signal
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _read_out(t, angle_deg, seg_theta, out_t, out_pixel, out_p, n_signal, floats, noise_t, noise_pixel, noise_p,
               queue):
     """Merge the call's events with the noise and the waiting ones, through the bus: ``(events, queue)``."""
