@@ -127,6 +127,11 @@ def run(quick=False):
     rows.append({"name": "README demo, one process, cold: Numba compile in all (CPU time)", "value": total, "unit": "s",
                  "goal": "", "note": f"{len(seconds)} functions compiled; the run took {profile['wall_s']:.1f} s "
                                      f"(--workers 0); load average {os.getloadavg()[0]:.1f}"})
+    camera = [(name, spent) for name, spent in seconds if name.startswith("plant.camera.")]
+    rows.append({"name": "README demo, one process, cold: the camera's compile (CPU time)",
+                 "value": sum(s for _, s in camera), "unit": "s", "goal": "",
+                 "note": f"{len(camera)} functions of plant.camera; "
+                         + ", ".join(f"{name.rsplit('.', 1)[-1]} {spent:.1f}" for name, spent in camera[:4])})
     for name, spent in seconds[:TOP_FUNCTIONS]:
         rows.append({"name": f"  compile {name}", "value": spent, "unit": "CPU s", "goal": "",
                      "note": f"{profile['count'][name]} signature(s), exclusive of the functions compiled inside it"})
