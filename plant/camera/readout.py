@@ -44,7 +44,7 @@ def finish(t, pixel, p, n_signal, noise_t, noise_pixel, noise_p, t_start,
     bus_last_t : float
         Output time of the last event sent.
     """
-    j = search_left(noise_t, 0, noise_t.shape[0], t_start)
+    j = search_left(noise_t, np.int64(0), noise_t.shape[0], t_start)      # (np.int64: one compiled version)
     n_noise = search_left(noise_t, j, noise_t.shape[0], t_end)
     n_queue = queue_t.shape[0]
     n_total = n_queue + n_signal + (n_noise - j)

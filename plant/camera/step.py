@@ -21,7 +21,8 @@ from plant.camera.readout import finish
 from plant.camera.trajectory import TRAJECTORY_OK, prepare_trajectory
 from plant.events import EVENT_DTYPE
 
-__all__ = ["step", "step_by_segment", "STEP_BY_SEGMENT", "STEP_FLOATS", "BY_SEGMENT_ABOVE_RAD", "F_THETA", "F_LAST_ANGLE"]
+__all__ = ["step", "step_by_segment", "STEP_BY_SEGMENT", "STEP_FLOATS", "BY_SEGMENT_ABOVE_RAD", "F_THETA", "F_LAST_ANGLE",
+           "F_BY_SEGMENT"]
 
 #: The event record the kernels write (:data:`plant.events.EVENT_DTYPE`).
 EVENT_RECORD = EVENT_DTYPE
