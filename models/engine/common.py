@@ -1,0 +1,142 @@
+"""What both compiled engines share: their error, the checks of a network they can execute, and the
+reading of a pathway's synapses into rows by presynaptic neuron.
+
+The vision engine (:mod:`models.engine.vision_description`) and the controller's
+(:mod:`models.engine.controller_description`) read a built :class:`brian2.Network` the same way:
+its schedule must be :data:`loihi_constraints.compartment.LOIHI_SCHEDULE`, its groups share one
+step, each synaptic pathway runs ``on_pre`` only, without delay, and its synapses become rows of a
+CSR table by presynaptic neuron in ascending Brian2 synapse index (the order in which Brian2's
+generated code delivers a neuron's spike). What a network holds that an engine cannot execute
+exactly is refused with :class:`FastEngineError`, which names the object.
+"""
+
+from contextlib import contextmanager
+
+import brian2 as b2
+import numpy as np
+
+from loihi_constraints.compartment import LOIHI_SCHEDULE
+from models.errors import ModelError
+
+__all__ = ["FastEngineError", "normalise_code", "timestep", "check_schedule", "neuron_groups", "check_pathway",
+           "csr_rows", "concatenate", "mark_executed", "numpy_description"]
+
+
+class FastEngineError(ModelError, ValueError):
+    """The network holds something the compiled kernel cannot execute exactly; the message names
+    the object, what it holds and what the kernel accepts."""
+
+
+def normalise_code(code):
+    """The lines of a Brian2 code string, blank lines dropped, runs of white space made one space."""
+    return [" ".join(line.split()) for line in str(code).strip().splitlines() if line.strip()]
+
+
+def timestep(duration_s, dt_s):
+    """Brian2's ``_timestep``: the whole steps in a duration (with its 1e-3·dt tolerance)."""
+    return int(np.int64((duration_s + 1e-3 * dt_s) / dt_s))
+
+
+def check_schedule(network, caller):
+    """Refuse a network whose schedule is not :data:`loihi_constraints.compartment.LOIHI_SCHEDULE`."""
+    schedule = list(network.schedule) if network.schedule is not None else list(b2.prefs.core.network.default_schedule)
+    if schedule != list(LOIHI_SCHEDULE):
+        raise FastEngineError(f"{caller}: network {network.name} has schedule {schedule}; the kernel executes "
+                              f"{LOIHI_SCHEDULE}")
+
+
+def neuron_groups(network, caller):
+    """The network's NeuronGroups sorted by name, and their common step (s).
+
+    Raises
+    ------
+    FastEngineError
+        Without a group, or when two groups have different steps.
+    """
+    groups = sorted((obj for obj in network.objects if isinstance(obj, b2.NeuronGroup)), key=lambda g: g.name)
+    if not groups:
+        raise FastEngineError(f"{caller}: network {network.name} has no NeuronGroup")
+    dt_s = float(groups[0].clock.dt_)
+    for group in groups:
+        if float(group.clock.dt_) != dt_s:
+            raise FastEngineError(f"{caller}: group {group.name} has dt {group.clock.dt}; all groups need the same "
+                                  f"step ({dt_s} s)")
+    return groups, dt_s
+
+
+def check_pathway(syn, dt_s, caller):
+    """Refuse synapses with pathways other than ``on_pre``, another step or a delay."""
+    if len(syn._pathways) != 1 or syn._pathways[0] is not syn.pre:
+        raise FastEngineError(f"{caller}: synapses {syn.name} have pathways other than on_pre")
+    if float(syn.clock.dt_) != dt_s:
+        raise FastEngineError(f"{caller}: synapses {syn.name} have dt {syn.clock.dt}; need {dt_s} s")
+    delays = np.asarray(syn.pre.variables["delay"].get_value()) if "delay" in syn.pre.variables else np.zeros(1)
+    if np.any(delays != 0):
+        raise FastEngineError(f"{caller}: synapses {syn.name} have delays up to {delays.max()} s; the kernel executes "
+                              "only the one-step transmission (delay 0)")
+
+
+def csr_rows(syn, n_rows, row_offset, post_offset, synapse_offset):
+    """A pathway's synapses as CSR rows by presynaptic neuron, in ascending Brian2 synapse index.
+
+    Parameters
+    ----------
+    syn : brian2.Synapses
+    n_rows : int
+        Rows of the table (at least the presynaptic group's size).
+    row_offset : int
+        Row of the presynaptic neuron 0 (``_synaptic_pre`` indexes the underlying group).
+    post_offset : int
+        Added to every target index (its group's start in the engine's index space).
+    synapse_offset : int
+        Position of this pathway's first synapse in the engine's concatenated arrays.
+
+    Returns
+    -------
+    indptr, post, weight, position : numpy.ndarray
+        Row pointers (``n_rows + 1``, from ``synapse_offset``), targets, weights, and the position in
+        the concatenated arrays of each Brian2 synapse index (int64, float64).
+    """
+    pre = np.asarray(syn.variables["_synaptic_pre"].get_value(), dtype=np.int64) + int(row_offset)
+    post = np.asarray(syn.variables["_synaptic_post"].get_value(), dtype=np.int64)
+    weight = np.asarray(syn.variables["w"].get_value(), dtype=np.float64)
+    by_pre = np.argsort(pre, kind="stable")  # ascending synapse index within each neuron
+    counts = np.bincount(pre, minlength=int(n_rows))
+    indptr = int(synapse_offset) + np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
+    position = np.empty(len(pre), dtype=np.int64)
+    position[by_pre] = int(synapse_offset) + np.arange(len(pre))
+    return indptr, post[by_pre] + int(post_offset), weight[by_pre], position
+
+
+def concatenate(parts, dtype):
+    """The parts end to end as one C-contiguous array of ``dtype`` (empty without parts)."""
+    return np.ascontiguousarray(np.concatenate(parts).astype(dtype)) if parts else np.zeros(0, dtype=dtype)
+
+
+def mark_executed(network):
+    """Tell Brian2 that the description's objects are executed elsewhere, so that it does not warn,
+    when they are deleted, that they were never in a run network."""
+    for obj in network.objects:
+        for part in [obj, *getattr(obj, "contained_objects", [])]:
+            if getattr(part, "_network", "unset") is None:
+                part._network = network.id
+
+
+@contextmanager
+def numpy_description():
+    """Build a Brian2 description on the NumPy target within the block (the target restored after).
+
+    A description the compiled kernel executes is never run by Brian2, but setting its variables
+    (``fire_index``, the weights) makes code objects on the current target: on Cython that is a
+    compile of minutes on a cold cache; on NumPy nothing is compiled. The values are the same.
+    """
+    from models.brian_setup import CACHE_DIR, configure_brian
+
+    if str(b2.prefs.codegen.runtime.cython.cache_dir) != str(CACHE_DIR / "cython"):
+        configure_brian()  # now, so that a builder's own call of it does not reset the target inside
+    previous = b2.prefs.codegen.target
+    b2.prefs.codegen.target = "numpy"
+    try:
+        yield
+    finally:
+        b2.prefs.codegen.target = previous
