@@ -12,7 +12,7 @@ MODEL_ERRORS = [
     ("models.experiments.adaptation", "AdaptationError"),
     ("models.loop.closed_loop", "ClosedLoopConfigError"),
     ("models.control.controller_snn", "ControllerParameterError"),
-    ("models.engine.fast_vision", "FastEngineError"),
+    ("models.engine.common", "FastEngineError"),
     ("models.vision.hough_cpu", "CpuHoughError"),
     ("models.vision.hough_snn", "HoughNetworkError"),
     ("models.vision.kalman", "KalmanFilterError"),

@@ -15,7 +15,7 @@ import pytest
 from models.experiments import adaptation as ad
 from models.control.controller_snn import build_controller_network
 from models.engine.fast_controller import FastPDController, compile_controller
-from models.engine.fast_vision import FastEngineError
+from models.engine.common import FastEngineError
 from plant.rig import PAPER_EXTRA_MASS_KG
 
 GROUPS = ["error", "rate", "tonic", "sum", "command", "r_plus", "r_minus", "ff_plus", "ff_minus", "b", "f"]

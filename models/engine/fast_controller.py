@@ -2,34 +2,9 @@
 
 Brian2 stays the definition: :class:`FastPDController` builds the network of
 :mod:`models.control.controller_snn` (its ``network`` is the Brian2 description the Loihi checker
-reads), and :func:`compile_controller` reads that built network (the groups' equations,
-thresholds, resets, refractory periods and namespaces; the synapses' ``i``, ``j``, ``w`` and
-``on_pre`` statements; Brian2's order of the objects in
-:data:`loihi_constraints.compartment.LOIHI_SCHEDULE`) into flat arrays that one Numba kernel executes step by
-step in that order:
-
-1. ``groups``: ``not_refractory = (n − lastspike) >= refractory_steps`` where the group has a
-   refractory period of more than one step; a non-refractory compartment decays,
-   ``v = exp((−dt)/tau_v) · v`` (the factor computed once, as Brian2's generated code does);
-2. ``synapses``: each synaptic pathway in Brian2's order, for each neuron of its source that
-   spiked in the previous step (ascending index), each of its synapses (ascending synapse
-   index), the statements of its ``on_pre`` in their order. The kernel knows four forms (each
-   also with the refractory gate ``* int(not_refractory_post)`` on the addition):
-
-   - ``v_post += w`` (a static connection),
-   - ``v_post += w`` then ``w = clip(w + X_post, lo, hi)`` then ``X_post = 0`` (a plastic
-     connection whose third factor is the target's variable ``X``; also with ``w - X_post``),
-   - ``v_post += w`` then ``X_post = 1`` (the reinforcement channel that sets ``X``);
-3. ``thresholds``: ``v > v_th`` (and ``not_refractory``) for a :func:`loihi_constraints.compartment.lif_group`;
-   ``i == fire_index`` for a host input group (:func:`models.control.controller_snn.spike_generator_group`);
-   every neuron for a tonic group (threshold ``True``);
-4. ``resets``: ``v = 0``.
-
-Each addition and ``clip`` is the same IEEE double operation in the same order as Brian2's
-generated code, so the spikes and the weights are Brian2's (``tests/test_fast_controller.py``
-compares every spike of every group and the plastic weights over a closed-loop run with
-reward spikes). Anything else (another equation or statement, delays, a variable written that
-the kernel does not keep) is refused with :class:`models.engine.fast_vision.FastEngineError` naming it.
+reads); :func:`models.engine.controller_description.compile_controller` reads that built network
+into flat arrays, which :func:`models.engine.controller_kernel.advance_controller` executes step by
+step in Brian2's order (the same spikes and plastic weights, ``tests/test_fast_controller.py``).
 
 The host couples as with Brian2: :meth:`FastPDController.add_host_operation` functions are
 called at the end of every command period's first step (Brian2's ``when="end"``, ``dt`` =
@@ -39,359 +14,21 @@ computes each command period's steps at its end.
 """
 
 import math
-import re
-from contextlib import contextmanager
 
 import brian2 as b2
 import numpy as np
 
-from numba import njit
-
+from loihi_constraints.compartment import LOIHI_SCHEDULE
 from models.control.controller_snn import ControllerParameterError, SpikingPDController
-from models.engine.fast_vision import FastEngineError
-from loihi_constraints.compartment import LOIHI_SCHEDULE, has_current, parameters_of
+from models.engine.common import FastEngineError, mark_executed, numpy_description
+from models.engine.controller_description import G_FIRE, G_START, G_STOP, CompiledController, compile_controller
+from models.engine.controller_kernel import advance_controller
 
 __all__ = ["CompiledController", "compile_controller", "FastPDController", "build_fast_controller",
            "numpy_description", "take_over_controller"]
 
-#: Kinds of group: a Loihi compartment, a host input (``i == fire_index``), a tonic input (``True``).
-KIND_LIF, KIND_INDEX, KIND_TONIC = 0, 1, 2
-#: Columns of the int64 group table.
-G_START, G_STOP, G_KIND, G_REFRACTORY, G_FIRE, G_DECAYS = range(6)
-#: Kinds of pathway (their ``on_pre``).
-P_STATIC, P_PLASTIC_PLUS, P_PLASTIC_MINUS, P_SET = range(4)
-#: Columns of the int64 pathway table.
-Q_SOURCE, Q_TARGET, Q_BASE, Q_KIND, Q_GATE, Q_VAR = range(6)
 #: A ``lastspike`` long before every run (Brian2 starts it at −10⁴ s).
 _NEVER = -(2 ** 40)
-
-
-def _normalise(code):
-    return [" ".join(line.split()) for line in str(code).strip().splitlines() if line.strip()]
-
-
-_GATE = " * int(not_refractory_post)"
-_PLASTIC = re.compile(r"^w = clip\(w (?P<sign>[+-]) (?P<var>\w+)_post, (?P<lo>[-+0-9.e]+), (?P<hi>[-+0-9.e]+)\)$")
-_SET = re.compile(r"^(?P<var>\w+)_post = 1$")
-_CLEAR = re.compile(r"^(?P<var>\w+)_post = 0$")
-
-
-class CompiledController:
-    """A controller network as flat arrays (see :func:`compile_controller`).
-
-    Attributes
-    ----------
-    group_names : list of str
-        Brian2 names of the groups, in the order of the index space.
-    groups : numpy.ndarray
-        int64 table, one row per group (columns ``G_*``).
-    group_floats : numpy.ndarray
-        float64 ``(decay factor, v_th)`` per group.
-    pathway_names : list of str
-        Brian2 names of the pathways in the order Brian2 runs them.
-    pathways : numpy.ndarray
-        int64 table, one row per pathway (columns ``Q_*``).
-    pathway_clip : numpy.ndarray
-        float64 ``(lo, hi)`` of each plastic pathway's clip.
-    indptr, post, weight : numpy.ndarray
-        CSR of all pathways by presynaptic neuron (ascending Brian2 synapse index within a neuron),
-        targets in the global index space; ``weight`` is the kernel's copy of every ``w``.
-    synapse_position : dict
-        Per pathway name, the CSR position of each Brian2 synapse index (int64 array).
-    variables : dict
-        ``(group name, variable) -> offset`` of the per-compartment variables the synapses set.
-    n_variables : int
-        Length of the kernel's variable array.
-    dt_s : float
-    """
-
-    def __init__(self, **arrays):
-        self.__dict__.update(arrays)
-
-    @property
-    def n_neurons(self):
-        return int(self.groups[-1, G_STOP])
-
-
-def _compile_group(group, dt_s):
-    """(kind, decay factor, v_th, refractory steps, decays, variables) of a group."""
-    name = group.name
-    threshold = _normalise(group.events.get("spike", ""))
-    if parameters_of(group) is None:
-        equations = _normalise(str(group.user_equations))
-        shared_index = equations in (["fire_index : integer (shared)"], ["fire_index : 1 (shared)"])
-        if threshold == ["i == fire_index"] and shared_index and np.issubdtype(group.variables["fire_index"].dtype,
-                                                                               np.integer):
-            return KIND_INDEX, 1.0, 0.0, 1, False, []
-        if threshold == ["True"] and not equations:
-            return KIND_TONIC, 1.0, 0.0, 1, False, []
-        raise FastEngineError(f"compile_controller: group {name} has threshold {threshold!r} and equations "
-                              f"{equations!r}; the kernel executes lif_group, 'i == fire_index' inputs and 'True' "
-                              "inputs")
-    if has_current(group):
-        raise FastEngineError(f"compile_controller: group {name} has a decaying current (tau_u); the kernel executes "
-                              "compartments whose current lasts one step")
-    equations = _normalise(str(group.user_equations))
-    reset = _normalise(group.event_codes.get("spike", ""))
-    if threshold != ["v > v_th"] or reset != ["v = 0"]:
-        raise FastEngineError(f"compile_controller: group {name} has threshold {threshold!r} and reset {reset!r}; "
-                              "the kernel executes 'v > v_th' and 'v = 0'")
-    refractory = group._refractory
-    first = equations[0] if equations else ""
-    if first in ("dv/dt = -v / tau_v : 1", "dv/dt = -v / tau_v : 1 (unless refractory)"):
-        if (first.endswith("(unless refractory)")) != (refractory is not False):
-            raise FastEngineError(f"compile_controller: group {name}: '(unless refractory)' and its refractory "
-                                  f"period {refractory!r} disagree")
-        # Brian2's generated code: exp((-dt)/tau_v), then v = factor * v
-        factor, decays = math.exp((-dt_s) / float(group.namespace["tau_v"])), True
-    elif first == "v : 1":
-        factor, decays = 1.0, False
-    else:
-        raise FastEngineError(f"compile_controller: group {name} has equations {equations!r}; the kernel executes "
-                              "'dv/dt = -v / tau_v : 1' or 'v : 1'")
-    variables = []
-    for line in equations[1:]:
-        match = re.fullmatch(r"(\w+) : 1", line)
-        if match is None:
-            raise FastEngineError(f"compile_controller: group {name} has the equation {line!r}; the kernel keeps "
-                                  "only dimensionless variables set by synapses ('X : 1')")
-        variables.append(match.group(1))
-    if refractory is False:
-        steps = 1
-    elif isinstance(refractory, str):
-        raise FastEngineError(f"compile_controller: group {name} has a refractory condition {refractory!r}")
-    else:
-        steps = int(np.int64((float(refractory) + 1e-3 * dt_s) / dt_s))  # Brian2's _timestep
-    return KIND_LIF, factor, float(group.namespace["v_th"]), steps, decays, variables
-
-
-def _pathway_kind(syn, variables, target_name):
-    """(kind, gate, variable offset, lo, hi) of a pathway's ``on_pre``, or FastEngineError."""
-    statements = _normalise(syn.pre.code)
-    refused = FastEngineError(f"compile_controller: synapses {syn.name} execute {statements!r} on a spike; the kernel "
-                              "executes 'v_post += w' alone, followed by 'w = clip(w ± X_post, lo, hi)' and "
-                              "'X_post = 0', or followed by 'X_post = 1'")
-    if not statements or statements[0] not in ("v_post += w", "v_post += w" + _GATE):
-        raise refused
-    gate = statements[0].endswith(_GATE)
-    rest = statements[1:]
-    if not rest:
-        return P_STATIC, gate, -1, 0.0, 0.0
-    if len(rest) == 1 and _SET.match(rest[0]):
-        var = _SET.match(rest[0]).group("var")
-        if (target_name, var) not in variables:
-            raise refused
-        return P_SET, gate, variables[(target_name, var)], 0.0, 0.0
-    if len(rest) == 2 and _PLASTIC.match(rest[0]) and _CLEAR.match(rest[1]):
-        m = _PLASTIC.match(rest[0])
-        var = m.group("var")
-        if _CLEAR.match(rest[1]).group("var") != var or (target_name, var) not in variables:
-            raise refused
-        kind = P_PLASTIC_PLUS if m.group("sign") == "+" else P_PLASTIC_MINUS
-        return kind, gate, variables[(target_name, var)], float(m.group("lo")), float(m.group("hi"))
-    raise refused
-
-
-def compile_controller(network):
-    """Read a built controller network (:mod:`models.control.controller_snn`) into a :class:`CompiledController`.
-
-    Monitors and network operations are ignored (the executor does their work).
-
-    Raises
-    ------
-    FastEngineError
-        Anything the kernel does not execute exactly as Brian2 does.
-    """
-    schedule = list(network.schedule) if network.schedule is not None else None
-    if schedule != list(LOIHI_SCHEDULE):
-        raise FastEngineError(f"compile_controller: network {network.name} has schedule {schedule}; the kernel "
-                              f"executes {LOIHI_SCHEDULE}")
-    groups = sorted((o for o in network.objects if isinstance(o, b2.NeuronGroup)), key=lambda g: g.name)
-    if not groups:
-        raise FastEngineError(f"compile_controller: network {network.name} has no NeuronGroup")
-    dt_s = float(groups[0].clock.dt_)
-    rows, floats, names, variables = [], [], [], {}
-    offset, n_variables = 0, 0
-    for group in groups:
-        if isinstance(group, b2.Subgroup) or float(group.clock.dt_) != dt_s:
-            raise FastEngineError(f"compile_controller: group {group.name}: the kernel needs whole groups of one "
-                                  f"step ({dt_s} s)")
-        kind, factor, v_th, refractory, decays, extra = _compile_group(group, dt_s)
-        n = len(group)
-        rows.append([offset, offset + n, kind, refractory, -1, int(decays)])
-        floats.append([factor, v_th])
-        names.append(group.name)
-        for var in extra:
-            variables[(group.name, var)] = n_variables
-            n_variables += n
-        offset += n
-    index_of = {name: g for g, name in enumerate(names)}
-    order = {obj.name: position for position, obj in enumerate(network.sorted_objects)}
-    synapses = sorted((o for o in network.objects if isinstance(o, b2.Synapses)), key=lambda s: order[s.pre.name])
-    path_rows, clips, path_names, positions = [], [], [], {}
-    indptr_parts, post_parts, weight_parts = [], [], []
-    base, synapse_offset = 0, 0
-    for syn in synapses:
-        if syn.source.name not in index_of or syn.target.name not in index_of or isinstance(syn.target, b2.Subgroup):
-            raise FastEngineError(f"compile_controller: synapses {syn.name} connect groups outside network "
-                                  f"{network.name} or subgroups")
-        if len(syn._pathways) != 1 or syn._pathways[0] is not syn.pre or float(syn.clock.dt_) != dt_s:
-            raise FastEngineError(f"compile_controller: synapses {syn.name} have pathways other than on_pre or "
-                                  "another step")
-        delays = np.asarray(syn.pre.variables["delay"].get_value()) if "delay" in syn.pre.variables else np.zeros(1)
-        if np.any(delays != 0):
-            raise FastEngineError(f"compile_controller: synapses {syn.name} have delays up to {delays.max()} s; the "
-                                  "kernel executes only the one-step transmission")
-        g_src, g_tgt = index_of[syn.source.name], index_of[syn.target.name]
-        kind, gate, var, lo, hi = _pathway_kind(syn, variables, syn.target.name)
-        if gate and rows[g_tgt][G_REFRACTORY] <= 1:
-            raise FastEngineError(f"compile_controller: synapses {syn.name} gate on a target without refractoriness")
-        pre = np.asarray(syn.variables["_synaptic_pre"].get_value(), dtype=np.int64)
-        post = np.asarray(syn.variables["_synaptic_post"].get_value(), dtype=np.int64)
-        weight = np.asarray(syn.variables["w"].get_value(), dtype=np.float64)
-        by_pre = np.argsort(pre, kind="stable")  # ascending synapse index within each neuron
-        n_src = len(groups[g_src])
-        counts = np.bincount(pre, minlength=n_src)
-        indptr_parts.append(synapse_offset + np.concatenate(([0], np.cumsum(counts))).astype(np.int64))
-        post_parts.append(post[by_pre] + rows[g_tgt][G_START])
-        weight_parts.append(weight[by_pre])
-        where = np.empty(len(pre), dtype=np.int64)
-        where[by_pre] = synapse_offset + np.arange(len(pre))
-        positions[syn.name] = where
-        path_rows.append([g_src, g_tgt, base, kind, int(gate), var])
-        clips.append([lo, hi])
-        path_names.append(syn.pre.name)
-        base += n_src + 1
-        synapse_offset += len(pre)
-
-    def cat(parts, dtype):
-        return np.ascontiguousarray(np.concatenate(parts).astype(dtype)) if parts else np.zeros(0, dtype=dtype)
-
-    return CompiledController(
-        group_names=names, groups=np.asarray(rows, dtype=np.int64), group_floats=np.asarray(floats, dtype=np.float64),
-        pathway_names=path_names, pathways=np.asarray(path_rows, dtype=np.int64).reshape(-1, 6),
-        pathway_clip=np.asarray(clips, dtype=np.float64).reshape(-1, 2),
-        indptr=cat(indptr_parts, np.int64), post=cat(post_parts, np.int64), weight=cat(weight_parts, np.float64),
-        synapse_position=positions, variables=variables, n_variables=max(n_variables, 1), dt_s=dt_s)
-
-
-@njit(cache=True, nogil=True)
-def _advance(step0, n_steps, groups, gfloat, pathways, clip, indptr, post, weight, v, lastspike, notref, var,
-             spikes, spike_start, spike_count, new_spikes, record, rec_index, rec_step, rec_n, monitor, monitor_period,
-             monitor_out):
-    """Steps ``step0 .. step0 + n_steps − 1``; returns the steps done (fewer when the record is full)."""
-    n_groups = groups.shape[0]
-    for n in range(step0, step0 + n_steps):
-        if rec_n[0] + v.shape[0] > rec_index.shape[0]:
-            return n - step0
-        # the weight monitors (Brian2's StateMonitor, when="start")
-        if monitor_period > 0 and n % monitor_period == 0:
-            row = n // monitor_period
-            if row < monitor_out.shape[0]:
-                for m in range(monitor.shape[0]):
-                    monitor_out[row, m] = weight[monitor[m]]
-        # groups: refractoriness, decay
-        for g in range(n_groups):
-            if groups[g, G_KIND] != KIND_LIF:
-                continue
-            lo, hi, ref = groups[g, G_START], groups[g, G_STOP], groups[g, G_REFRACTORY]
-            if ref > 1:
-                for i in range(lo, hi):
-                    notref[i] = (n - lastspike[i]) >= ref
-            if groups[g, G_DECAYS]:
-                factor = gfloat[g, 0]
-                if ref > 1:
-                    for i in range(lo, hi):
-                        if notref[i]:
-                            v[i] = factor * v[i]
-                else:
-                    for i in range(lo, hi):
-                        v[i] = factor * v[i]
-        # synapses: the previous step's spikes, pathway by pathway in Brian2's order
-        for p in range(pathways.shape[0]):
-            src, kind, gate, offset = pathways[p, Q_SOURCE], pathways[p, Q_KIND], pathways[p, Q_GATE], pathways[p, Q_VAR]
-            first_src, base = groups[src, G_START], pathways[p, Q_BASE]
-            lo_w, hi_w = clip[p, 0], clip[p, 1]
-            tgt_start = groups[pathways[p, Q_TARGET], G_START]
-            if kind == P_STATIC and gate == 0:  # the common case, without the branches below
-                for s in range(spike_start[src], spike_start[src] + spike_count[src]):
-                    i = spikes[s] - first_src
-                    for k in range(indptr[base + i], indptr[base + i + 1]):
-                        v[post[k]] += weight[k]
-                continue
-            for s in range(spike_start[src], spike_start[src] + spike_count[src]):
-                i = spikes[s] - first_src
-                for k in range(indptr[base + i], indptr[base + i + 1]):
-                    j = post[k]
-                    if gate == 0 or notref[j]:
-                        v[j] += weight[k]
-                    if kind == P_STATIC:
-                        continue
-                    x = offset + (j - tgt_start)
-                    if kind == P_SET:
-                        var[x] = 1.0
-                    else:
-                        w = weight[k] + var[x] if kind == P_PLASTIC_PLUS else weight[k] - var[x]
-                        if w < lo_w:
-                            w = lo_w
-                        elif w > hi_w:
-                            w = hi_w
-                        weight[k] = w
-                        var[x] = 0.0
-        # thresholds and resets: this step's spikes
-        count = 0
-        for g in range(n_groups):
-            lo, hi, kind = groups[g, G_START], groups[g, G_STOP], groups[g, G_KIND]
-            spike_start[g] = count
-            if kind == KIND_LIF:
-                th = gfloat[g, 1]
-                ref = groups[g, G_REFRACTORY]
-                for i in range(lo, hi):
-                    if v[i] > th and (ref <= 1 or notref[i]):
-                        new_spikes[count] = i
-                        count += 1
-                        lastspike[i] = n
-                        v[i] = 0.0
-                        if ref > 1:
-                            notref[i] = False
-            elif kind == KIND_INDEX:
-                f = groups[g, G_FIRE]
-                if 0 <= f < hi - lo:
-                    new_spikes[count] = lo + f
-                    count += 1
-            else:
-                for i in range(lo, hi):
-                    new_spikes[count] = i
-                    count += 1
-            spike_count[g] = count - spike_start[g]
-            if record[g]:
-                for s in range(spike_start[g], count):
-                    rec_index[rec_n[0]] = new_spikes[s]
-                    rec_step[rec_n[0]] = n
-                    rec_n[0] += 1
-        for s in range(count):
-            spikes[s] = new_spikes[s]
-    return n_steps
-
-
-@contextmanager
-def numpy_description():
-    """Build a Brian2 description on the NumPy target within the block (the target restored after).
-
-    A description the compiled kernel executes is never run by Brian2, but setting its variables
-    (``fire_index``, the weights) makes code objects on the current target: on Cython that is a
-    compile of minutes on a cold cache; on NumPy nothing is compiled. The values are the same.
-    """
-    from models.brian_setup import CACHE_DIR, configure_brian
-
-    if str(b2.prefs.codegen.runtime.cython.cache_dir) != str(CACHE_DIR / "cython"):
-        configure_brian()  # now, so that a builder's own call of it does not reset the target inside
-    previous = b2.prefs.codegen.target
-    b2.prefs.codegen.target = "numpy"
-    try:
-        yield
-    finally:
-        b2.prefs.codegen.target = previous
 
 
 class FastPDController(SpikingPDController):
@@ -428,10 +65,7 @@ class FastPDController(SpikingPDController):
 
     def _compile(self, record_groups):
         self.compiled = c = compile_controller(self.network)
-        for obj in self.network.objects:  # executed by the kernel: Brian2 need not warn that they never ran
-            for part in [obj, *getattr(obj, "contained_objects", [])]:
-                if getattr(part, "_network", "unset") is None:
-                    part._network = self.network.id
+        mark_executed(self.network)  # executed by the kernel, never by a Brian2 run
         self._gid = {key: c.group_names.index(group.name) for key, group in self.groups.items()}
         unknown = [name for name in record_groups if name not in self._gid]
         if unknown:
@@ -484,7 +118,7 @@ class FastPDController(SpikingPDController):
                 grown[:self._monitor_out.shape[0]] = self._monitor_out
                 self._monitor_out = grown
         while self.step < end:
-            done = _advance(self.step, end - self.step, self._groups, c.group_floats, c.pathways, c.pathway_clip,
+            done = advance_controller(self.step, end - self.step, self._groups, c.group_floats, c.pathways, c.pathway_clip,
                             c.indptr, c.post, self._weight, self._v, self._lastspike, self._notref, self._var,
                             self._spikes, self._spike_start, self._spike_count, self._new_spikes, self._record,
                             self._rec_index, self._rec_step, self._rec_n, self._monitor, self._monitor_period,
