@@ -33,6 +33,7 @@ from models.engine.vision_description import CompiledNetwork, compile_network
 from models.engine.vision_executor import NetworkExecutor
 from models.engine.vision_kernel import MODE_FUSED, MODE_SCAN, numpy_sum
 from models.vision import hough_geometry as geometry
+from models.vision.hough_readout import check_events, run_recording
 from models.vision.hough_snn import HoughNetworkError, SpikingHoughNetwork
 from models.vision.input_queue import F_T0_US, FEED_OK, feed_parameters, queue_events
 from plant.angles import wrap_axial
@@ -111,8 +112,6 @@ class FastHoughNetwork(SpikingHoughNetwork):
         return fast
 
     def _compile(self):
-        from models.vision.hough_snn import LAYER_NAMES
-
         if "t0_us" in self.__dict__:  # taken over from a SpikingHoughNetwork: now the property's
             self._t0_us = int(self.__dict__.pop("t0_us"))
 
@@ -143,7 +142,6 @@ class FastHoughNetwork(SpikingHoughNetwork):
         self.fed_wait_us = 0
         self._window_sums_view = self.executor._window_work[:3]  # the kernel's window sums and count
         self._last_window = (None, None)
-        self._layer_names = dict(LAYER_NAMES)
         period = self.engine_period
         self._steps_per_period = int(round(float(period / self.params.dt)))
         if self._steps_per_period < 1 or abs(float(period / self.params.dt) - self._steps_per_period) > 1e-9:
@@ -210,6 +208,14 @@ class FastHoughNetwork(SpikingHoughNetwork):
         if not (isinstance(n_steps, (int, np.integer)) and n_steps >= 0):
             raise FastEngineError(f"FastHoughNetwork.advance.n_steps: must be an integer >= 0 (got {n_steps!r})")
         self.executor.advance(int(n_steps))
+
+    def run_feeds(self, n_steps, events_of_feed):
+        """Compute ``n_steps`` steps, feeding ``events_of_feed(k)`` before the k-th period of
+        ``feed_period_steps`` is computed (what the Brian2 network's ``network_operation`` does)."""
+        period = int(self.params.feed_period_steps)
+        for k in range(-(-int(n_steps) // period)):
+            self.feed(events_of_feed(k))
+            self.advance(min(period, int(n_steps) - k * period))
 
     def feed(self, events):
         """Queue events for the coming steps, as :meth:`models.vision.hough_snn.SpikingHoughNetwork.feed`.
@@ -348,9 +354,7 @@ def estimate_angles_fast(events, width, height, params=None, network=None):
     t_us_20khz, raw_angle_deg, t_us_1khz, smoothed_angle_deg : numpy.ndarray
         As :func:`models.vision.hough_snn.estimate_angles_snn`.
     """
-    from models.vision.hough_snn import _check_events, _plan_recording
-
-    _check_events(events, "estimate_angles_fast")
+    check_events(events, "estimate_angles_fast")
     if network is None:
         network = FastHoughNetwork(width=width, height=height, params=params)
     elif not isinstance(network, FastHoughNetwork):
@@ -359,16 +363,7 @@ def estimate_angles_fast(events, width, height, params=None, network=None):
     elif (network.width, network.height) != (int(width), int(height)):
         raise HoughNetworkError(f"estimate_angles_fast.network: built for {network.width}×{network.height} px, "
                                 f"the recording is {width}×{height} px")
-    if len(events) == 0:
-        empty = np.zeros(0, dtype=np.int64)
-        return empty, np.zeros(0), empty.copy(), np.zeros(0)
-    n_steps, period, n_feeds, bounds = _plan_recording(network, events, "estimate_angles_fast")
-    for k in range(n_feeds):
-        network.feed(events[bounds[k]:bounds[k + 1]])
-        network.advance(min(period, n_steps - k * period))
-    t20, raw = network.raw_output()
-    t1, smooth = network.smoothed_output()
-    return t20, raw, t1, smooth
+    return run_recording(network, events, "estimate_angles_fast")
 
 
 def executes(params):

@@ -170,6 +170,7 @@ def stream_angles_snn(open_chunks, width, height, params=None, engine="brian2", 
     t_us_20khz, raw_angle_deg, t_us_1khz, smoothed_angle_deg : numpy.ndarray
         As :func:`models.vision.hough_snn.estimate_angles_snn`.
     """
+    from models.vision.hough_readout import plan_recording, recording_outputs
     from models.vision.hough_snn import SpikingHoughNetwork
 
     n_events, t_first, t_last = scan_chunks(open_chunks())
@@ -181,46 +182,15 @@ def stream_angles_snn(open_chunks, width, height, params=None, engine="brian2", 
     if n_events == 0:
         empty = np.zeros(0, dtype=np.int64)
         return empty, np.zeros(0), empty.copy(), np.zeros(0)
+    n_steps, _ = plan_recording(network, t_first, t_last)
     p = network.params
-    dt_us = int(p.dt_us)
-    network.reset(t0_us=(t_first // dt_us) * dt_us)
-    stride, period = p.output_stride_steps, p.feed_period_steps
-    n_steps = int(network.event_steps(np.array([t_last]))[0]) + SpikingHoughNetwork.N_LAYERS + 1
-    n_steps = -(-n_steps // stride) * stride
-    n_feeds = -(-n_steps // period)
+    dt_us, period, t0_us = int(p.dt_us), p.feed_period_steps, network.t0_us
     chunks = open_chunks()
     feeder = ChunkFeeder(progress(chunks, n_events) if progress else chunks)
-    t0_us = network.t0_us
 
     def events_of_feed(k):
         # step = ceil((t - t0) / dt) < (k + 1)·period  <=>  t <= t0 + ((k + 1)·period - 1)·dt
         return feeder.take_through(t0_us + ((k + 1) * period - 1) * dt_us)
 
-    if engine == "fast":
-        for k in range(n_feeds):
-            network.feed(events_of_feed(k))
-            network.advance(min(period, n_steps - k * period))
-    else:
-        import brian2 as b2
-
-        from models.brian_setup import collector_frozen
-
-        feed_index = [0]
-
-        def feed_next_period():
-            k = feed_index[0]
-            if k < n_feeds:
-                network.feed(events_of_feed(k))
-            feed_index[0] = k + 1
-
-        feeder_operation = b2.NetworkOperation(feed_next_period, dt=period * p.dt, when="start",
-                                               name="hough_stream_feeder")
-        network.network.add(feeder_operation)
-        try:
-            with collector_frozen():
-                network.network.run(n_steps * p.dt)
-        finally:
-            network.network.remove(feeder_operation)
-    t20, raw = network.raw_output()
-    t1, smooth = network.smoothed_output()
-    return t20, raw, t1, smooth
+    network.run_feeds(n_steps, events_of_feed)
+    return recording_outputs(network)
