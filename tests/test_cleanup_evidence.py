@@ -254,41 +254,54 @@ def fast():
 
 
 def test_network_layout_and_memory_inputs(fast):
-    """The angle group holds the read-out and 4 delayed copies, 84 vote levels and 84 clean-up
+    """One group per layer: the read-out and its 4 delayed copies, 84 vote levels and 84 clean-up
     levels of 90 angles, the memory, the awake and the any neuron; the memory hears exactly every
     clean-up winner (l, m) → memory m (+3), any → every memory neuron (-2), memory m → itself (+1)."""
     levels = geometry.evidence_levels(4, 6, 2)
     assert levels == 84
-    assert len(fast.groups["angles"]) == (5 + 84 + 84 + 1) * 90 + 2
-    assert len(fast.groups["cleanup"]) == 84 * 90 and len(fast.groups["memory"]) == 90
-    assert parameters_of(fast.groups["angles"]).v_th == 0.5 and list(fast.network.schedule) == list(LOIHI_SCHEDULE)
-    assert sorted(fast.synapses) == ["angle_layers", "hough_to_levels", "hough_to_readout", "input_to_awake",
-                                     "input_to_hough"]
+    sizes = {"readout": 90, "delayed": 4 * 90, "levels": 84 * 90, "cleanup": 84 * 90, "memory": 90, "awake": 1,
+             "any": 1}
+    assert {layer: len(fast.groups[layer]) for layer in sizes} == sizes
+    assert sorted(fast.groups) == sorted([*sizes, "input", "hough"])
+    for layer in sizes:
+        assert parameters_of(fast.groups[layer]).v_th == 0.5
+    assert list(fast.network.schedule) == list(LOIHI_SCHEDULE)
+    assert sorted(fast.synapses) == ["any_to_memory", "awake_self", "awake_to_levels", "cleanup_to_memory",
+                                     "delayed_to_delayed", "delayed_to_levels", "hough_to_levels", "hough_to_readout",
+                                     "input_to_awake", "input_to_hough", "levels_to_any", "levels_to_cleanup",
+                                     "memory_self", "readout_to_delayed", "readout_to_levels"]
     for name, syn in fast.synapses.items():
         assert parameters_of(syn) is not None, name
-    syn = fast.synapses["angle_layers"]
-    built = {(int(i), int(j)): float(w) for i, j, w in zip(syn.i[:], syn.j[:], syn.w[:])}
-    assert len(built) == len(syn.i[:])  # no duplicate pair
-    layout = fast.angle_layout
-    memory0, cleanup0, any0 = layout["memory"][0], layout["cleanup"][0], layout["any"][0]
+        built = {(int(i), int(j)) for i, j in zip(syn.i[:], syn.j[:])}
+        assert len(built) == len(syn.i[:]), name  # no duplicate pair
+    into_memory = {}
+    for key in ("cleanup_to_memory", "any_to_memory", "memory_self"):
+        syn = fast.synapses[key]
+        into_memory.update({(key, int(i), int(j)): float(w) for i, j, w in zip(syn.i[:], syn.j[:], syn.w[:])})
     expected = {}
     for m in range(90):
-        expected[(memory0 + m, memory0 + m)] = 1.0
-        expected[(any0, memory0 + m)] = -2.0
+        expected[("memory_self", m, m)] = 1.0
+        expected[("any_to_memory", 0, m)] = -2.0
         for level in range(levels):
-            expected[(cleanup0 + level * 90 + m, memory0 + m)] = 3.0
-    into_memory = {key: w for key, w in built.items() if memory0 <= key[1] < memory0 + 90}
+            expected[("cleanup_to_memory", level * 90 + m, m)] = 3.0
     assert into_memory == expected
+    # the delayed copies: read-out m → copy 1 of m, copy d of m → copy d + 1 of m
+    chain = {(int(i), int(j)) for i, j in zip(fast.synapses["readout_to_delayed"].i[:],
+                                               fast.synapses["readout_to_delayed"].j[:])}
+    assert chain == {(m, m) for m in range(90)}
+    chain = {(int(i), int(j)) for i, j in zip(fast.synapses["delayed_to_delayed"].i[:],
+                                               fast.synapses["delayed_to_delayed"].j[:])}
+    assert chain == {(d * 90 + m, (d + 1) * 90 + m) for d in range(3) for m in range(90)}
 
 
 def test_loihi_checker_accepts_the_evidence_network(fast):
-    """python -m loihi_constraints's check: fits one chip of the Kapoho Bay, 113 cores (ruler: 5),
+    """python -m loihi_constraints's check: fits one chip of the Kapoho Bay, 25 cores (ruler: 5),
     the paper's 5 steps (250 µs), 19,262 compartments and every synapse counted."""
     from loihi_constraints import check
 
     result = check(fast, board="kapoho_bay_2", label="vision")
     assert result.fits, result.errors
-    assert result.chips_used == 1 and result.cores_used == 113
+    assert result.chips_used == 1 and result.cores_used == 25
     assert result.latency_steps == 5 and result.latency_us == pytest.approx(250.0)
     rows = result.core_table()
     assert sum(r["resources"]["compartments"]["used"] for r in rows) == 3600 + (5 + 84 + 84 + 1) * 90 + 2

@@ -64,6 +64,30 @@ def test_every_spike_of_every_layer_equals_brian2(both_runs, layer):
     np.testing.assert_array_equal(index_f, index_b)
 
 
+class UnfusedHoughNetwork(FastHoughNetwork):
+    """The kernel with every layer a kernel group of its own."""
+
+    fuse_layers = False
+
+
+def test_angle_layers_run_as_one_kernel_group_and_unfused_give_the_same_spikes(both_runs, horizon_events):
+    """The description's three angle groups are one kernel group (one pass); each layer's own
+    kernel group gives the same spikes of every layer and the same v as Brian2."""
+    brian, brian_out, fast, fast_out = both_runs
+    c = fast.compiled
+    assert sorted(c.group_names) == ["hough_cleanup+hough_memory+hough_readout", "hough_input", "hough_layer"]
+    assert len(c.layer_names) == 5 and len(set(c.layer_group.tolist())) == 3
+    unfused = UnfusedHoughNetwork(WIDTH, HEIGHT, monitor_layers=LAYERS[:-1])
+    assert sorted(unfused.compiled.group_names) == sorted(c.layer_names)
+    out = estimate_angles_fast(horizon_events, WIDTH, HEIGHT, network=unfused)
+    for a, b in zip(out, brian_out):
+        np.testing.assert_array_equal(a, b)
+    for layer in LAYERS:
+        for a, b in zip(unfused.layer_spikes(layer), brian2_layer_spikes(brian, layer)):
+            np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(unfused.layer_v(layer), fast.layer_v(layer))
+
+
 def test_several_events_of_one_cell_in_one_step_count_each(both_runs, horizon_events):
     brian, _, _, _ = both_runs
     index, _ = brian2_layer_spikes(brian, "input")
@@ -234,12 +258,16 @@ def test_threshold_modes_follow_the_conditions_of_the_fused_pass():
     from models.engine.fast_vision import MODE_FUSED, MODE_SCAN
     from models.vision.hough_snn import HoughParameters
 
+    def modes(network):
+        c = network.compiled
+        return {name: int(network.executor.group_mode[c.layer_group[k]]) for k, name in enumerate(c.layer_names)}
+
     fast = FastHoughNetwork(WIDTH, HEIGHT)
-    modes = dict(zip(fast.compiled.group_names, fast.executor.group_mode))
-    assert modes == {"hough_layer": MODE_FUSED, "hough_angles": MODE_FUSED, "hough_input": MODE_SCAN}
+    assert modes(fast) == {"hough_layer": MODE_FUSED, "hough_readout": MODE_FUSED, "hough_cleanup": MODE_FUSED,
+                           "hough_memory": MODE_FUSED, "hough_input": MODE_SCAN}
     slow = FastHoughNetwork(WIDTH, HEIGHT, params=HoughParameters(hough_refractory_steps=3, angle_threshold=-0.25))
-    modes = dict(zip(slow.compiled.group_names, slow.executor.group_mode))
-    assert modes["hough_layer"] == MODE_SCAN and modes["hough_angles"] == MODE_SCAN
+    assert {name: mode for name, mode in modes(slow).items() if name != "hough_input"} == {
+        "hough_layer": MODE_SCAN, "hough_readout": MODE_SCAN, "hough_cleanup": MODE_SCAN, "hough_memory": MODE_SCAN}
 
 
 def test_negative_threshold_takes_the_general_path_and_equals_brian2(horizon_events):

@@ -161,22 +161,32 @@ def test_readout_connects_all_r_of_one_theta(snn):
     np.testing.assert_array_equal(j, geometry.angle_index_of_theta_index(i // 40))
 
 
-def test_angle_layer_synapses_are_cleanup_memory_and_self_excitation(snn):
-    """The one Synapses object among the angle layers holds exactly: read-out m → clean-up m (+1),
-    read-out m' → clean-up m (-1) for every better-ranked m', clean-up m → memory m (+1) and → every
-    other memory neuron (-2), memory m → memory m (+1)."""
-    syn = snn.synapses["angle_layers"]
-    built = {(int(i), int(j)): float(w) for i, j, w in zip(syn.i[:], syn.j[:], syn.w[:])}
+def test_angle_layers_are_one_group_each_and_their_synapses_cleanup_memory_and_self_excitation(snn):
+    """One group per layer (read-out, clean-up, memory: 90 each) and one Synapses object per pair:
+    read-out m → clean-up m (+1), read-out m' → clean-up m (-1) for every better-ranked m',
+    clean-up m → memory m (+1) and → every other memory neuron (-2), memory m → memory m (+1)."""
+    from loihi_constraints.compartment import role_of
+
+    assert sorted(snn.groups) == ["cleanup", "hough", "input", "memory", "readout"]
+    for layer, role in (("readout", "angle read-out"), ("cleanup", "clean-up"), ("memory", "memory")):
+        assert len(snn.groups[layer]) == 90 and snn.groups[layer].name == f"hough_{layer}"
+        assert role_of(snn.groups[layer]).startswith(role + ":")
+    assert sorted(snn.synapses) == ["cleanup_to_memory", "hough_to_readout", "input_to_hough", "memory_self",
+                                    "readout_to_cleanup"]
     rank = geometry.cleanup_priority_rank(90)
-    expected = {}
+    expected = {"readout_to_cleanup": {}, "cleanup_to_memory": {}, "memory_self": {}}
     for m in range(90):
-        expected[(m, 90 + m)] = 1.0
+        expected["readout_to_cleanup"][(m, m)] = 1.0
         for better in np.nonzero(rank < rank[m])[0]:
-            expected[(int(better), 90 + m)] = -1.0
+            expected["readout_to_cleanup"][(int(better), m)] = -1.0
         for k in range(90):
-            expected[(90 + m, 180 + k)] = 1.0 if k == m else -2.0
-        expected[(180 + m, 180 + m)] = 1.0
-    assert built == expected
+            expected["cleanup_to_memory"][(m, k)] = 1.0 if k == m else -2.0
+        expected["memory_self"][(m, m)] = 1.0
+    for key, pairs in expected.items():
+        syn = snn.synapses[key]
+        assert syn.name == f"hough_{key}"
+        built = {(int(i), int(j)): float(w) for i, j, w in zip(syn.i[:], syn.j[:], syn.w[:])}
+        assert built == pairs, key
 
 
 def test_cleanup_weights_leave_one_winner_for_any_active_set():
@@ -221,9 +231,10 @@ def test_parameters_are_the_papers_and_refuse_bad_values(snn):
     assert float(lif.tau_v / b2.us) == pytest.approx(150.0)  # decay of 3 steps: τ = 3·dt
     assert lif.v_th == 20.0
     assert list(snn.network.schedule) == list(LOIHI_SCHEDULE)
-    for layer in ("hough", "angles"):
+    for layer in ("hough", "readout", "cleanup", "memory"):
         assert parameters_of(snn.groups[layer]) is not None
-    assert parameters_of(snn.groups["angles"]).v_th == 0.5 and len(snn.groups["angles"]) == 270
+    for layer in ("readout", "cleanup", "memory"):
+        assert parameters_of(snn.groups[layer]).v_th == 0.5
     for name, syn in snn.synapses.items():
         assert parameters_of(syn) is not None, name
     with pytest.raises(HoughNetworkError, match="n_theta"):

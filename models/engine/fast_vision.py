@@ -90,6 +90,9 @@ class FastHoughNetwork(SpikingHoughNetwork):
 
     #: Period of :attr:`engine_network`'s operation (1 ms, the closed loop's period).
     engine_period = 1 * b2.ms
+    #: Whether the layers of one compartment (the angle layers) run as one kernel group
+    #: (:func:`models.engine.vision_description.compile_network`'s ``fuse``; the same spikes).
+    fuse_layers = True
 
     def __init__(self, width=240, height=180, params=None, t0_us=0, monitor_layers=()):
         with numpy_description():  # the description is never run by Brian2: nothing to compile for it
@@ -115,7 +118,7 @@ class FastHoughNetwork(SpikingHoughNetwork):
         if "t0_us" in self.__dict__:  # taken over from a SpikingHoughNetwork: now the property's
             self._t0_us = int(self.__dict__.pop("t0_us"))
 
-        self.compiled = compile_network(self.network)
+        self.compiled = compile_network(self.network, fuse=self.fuse_layers)
         mark_executed(self.network)  # executed by the kernel, never by a Brian2 run
         record = {}
         for layer in self.monitors:

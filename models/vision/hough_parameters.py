@@ -97,7 +97,7 @@ class HoughParameters:
         about 0.1 s per simulated s, which the closed loop needs; ``"evidence"`` gives a more
         accurate raw 20 kHz output (measured on the simulated camera from 100 to 1500 °/s: within
         1.0-1.1° of the line, lag included, instead of 2.4-5.2°; below the CPU baseline's error
-        from 900 °/s on) at 17 times the synapses (4.34 M; 19,262 compartments; 113 cores of one
+        from 900 °/s on) at 17 times the synapses (4.34 M; 19,262 compartments; 25 cores of one
         chip) and 7 (Brian2) to 15-25 (kernel) times the CPU time]. ``"ruler"``: a strict
         order among the read-out neurons that fired (:func:`models.vision.hough_geometry.cleanup_connections`);
         ``"evidence"``: the angle with the most votes near it

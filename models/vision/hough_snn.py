@@ -26,18 +26,18 @@ Five layers of Loihi compartments (:mod:`loihi_constraints.compartment`), one st
     excites its own memory neuron and inhibits all others (ruler; evidence: an *any* neuron, which
     fires with every winner, inhibits them all), which overwrites the stored angle.
 
-Brian2 objects (all on one clock, schedule :data:`loihi_constraints.compartment.LOIHI_SCHEDULE`): the input
-group ``hough_input`` (a plain NeuronGroup declared to the checker as the host's spike injection,
-:func:`loihi_constraints.compartment.declare_input`) with its reader ``hough_input_reader``; ``hough_layer`` (a
-lif_group); ``hough_angles``, one lif_group holding every angle layer (same compartment
-parameters, so one group steps them at a fraction of Brian2's per-object cost; ranges in
-``SpikingHoughNetwork.angle_layout``): with the ruler 3 × 90 compartments whose subgroups [0, 90),
-[90, 180), [180, 270) are the read-out, clean-up and memory layers; with the evidence rule the
-read-out [0, 90) and its delayed copies, the vote levels, the clean-up, the memory, the awake and
-the any neuron; the synapses ``hough_input_to_hough``, ``hough_to_readout`` (evidence: also
-``hough_to_levels`` and ``hough_input_to_awake``) and ``hough_angle_layers`` (all connections
-among the angle layers; their parts by layer are in ``SpikingHoughNetwork.angle_connections``);
-the output monitor ``hough_memory_spikes``.
+Brian2 objects (all on one clock, schedule :data:`loihi_constraints.compartment.LOIHI_SCHEDULE`), one
+group per layer as in the paper's figure: the input group ``hough_input`` (a plain NeuronGroup
+declared to the checker as the host's spike injection, :func:`loihi_constraints.compartment.declare_input`)
+with its reader ``hough_input_reader``; the lif_groups ``hough_layer``, ``hough_readout``,
+``hough_cleanup`` and ``hough_memory`` (the evidence rule adds ``hough_readout_delayed``, the
+read-out's delayed copies, ``hough_vote_levels``, ``hough_awake`` and ``hough_any``), each with its
+role for the checker; one Synapses object per pair of layers (``hough_input_to_hough``,
+``hough_to_readout``, ``hough_readout_to_cleanup``, ``hough_cleanup_to_memory``,
+``hough_memory_self``; the evidence rule's in :meth:`SpikingHoughNetwork._evidence_connections`);
+the output monitor ``hough_memory_spikes``. The angle layers share one compartment (memoryless,
+one threshold): the compiled engine executes them as one (:mod:`models.engine.vision_description`),
+the description keeps them apart.
 
 The angle layers are indexed by the line's axial angle, ``φ = -90° + 2°·index`` in the project's
 convention (counter-clockwise on screen from +x, row 0 at the top; θ of the Hough layer is the
@@ -93,7 +93,7 @@ import numpy as np
 from models.vision import hough_geometry as geometry
 from models.vision import input_queue
 from models.brian_setup import CACHE_DIR, collector_frozen, configure_brian
-from loihi_constraints.compartment import (LOIHI_SCHEDULE, declare_input, declare_role, decay_steps_to_tau,
+from loihi_constraints.compartment import (LOIHI_SCHEDULE, declare_input, decay_steps_to_tau,
                                            input_statements, lif_group, lif_synapses)
 from models.vision.hough_parameters import (CLEANUP_RULES, HOUGH_DECAY_READINGS, INPUT_SPIKES, HoughNetworkError,
                                             HoughParameters)
@@ -113,14 +113,24 @@ __all__ = [
 ]
 
 
-#: Layers in order, with the Brian2 names of their groups.
+#: The paper's layers in order (Fig. 3), with the Brian2 names of their groups.
 LAYER_NAMES = {
     "input": "hough_input",
     "hough": "hough_layer",
-    "angles": "hough_angles",
     "readout": "hough_readout",
     "cleanup": "hough_cleanup",
     "memory": "hough_memory",
+}
+#: The Brian2 names of the groups after the Hough layer; the evidence clean-up adds the read-out's
+#: delayed copies, the vote levels, the awake and the any neuron.
+ANGLE_LAYER_NAMES = {
+    "readout": "hough_readout",
+    "delayed": "hough_readout_delayed",
+    "levels": "hough_vote_levels",
+    "cleanup": "hough_cleanup",
+    "memory": "hough_memory",
+    "awake": "hough_awake",
+    "any": "hough_any",
 }
 
 _COUNTS_KEY = "_hough_event_counts"
@@ -180,24 +190,16 @@ class SpikingHoughNetwork(MemoryReadout):
     network : brian2.Network
         All groups, synapses and monitors, schedule :data:`loihi_constraints.compartment.LOIHI_SCHEDULE`.
     groups : dict
-        ``"input"`` (the input group), ``"hough"`` (a :func:`~loihi_constraints.compartment.lif_group`),
-        ``"angles"`` (one lif_group holding every angle layer, ranges in :attr:`angle_layout`) and
-        its subgroups ``"readout"`` [0, n), ``"cleanup"`` and ``"memory"``. Ruler: 3 × n_theta
-        compartments, clean-up [n, 2n), memory [2n, 3n). Evidence: clean-up neuron ``l·n + m`` is
-        angle ``m`` at vote level ``l + 1`` (its angle is ``index mod n``).
-    angle_layout : dict
-        (first, end) index of each layer in ``"angles"``: ``"readout"``, ``"cleanup"``,
-        ``"memory"``; the evidence rule adds ``"history"`` (the read-out and its delayed copies),
-        ``"levels"``, ``"awake"`` and ``"any"``.
+        ``"input"`` (the input group), ``"hough"``, ``"readout"``, ``"cleanup"``, ``"memory"`` (each a
+        :func:`~loihi_constraints.compartment.lif_group`; Brian2 names in :data:`LAYER_NAMES`); the
+        evidence rule adds ``"delayed"``, ``"levels"``, ``"awake"`` and ``"any"``
+        (:data:`ANGLE_LAYER_NAMES`). An angle layer's neuron ``m`` is angle ``m``; evidence: clean-up
+        neuron ``(l - 1)·n + m`` is angle ``m`` at vote level ``l``.
     synapses : dict
-        ``"input_to_hough"``, ``"hough_to_readout"`` (evidence: ``"hough_to_levels"`` and
-        ``"input_to_awake"``) and ``"angle_layers"`` (all connections among the angle layers,
-        whose parts are in :attr:`angle_connections`).
-    angle_connections : dict
-        Ruler: ``"readout_to_cleanup"``, ``"cleanup_to_memory"``, ``"memory_self"``. Evidence:
-        the clean-up's parts (:func:`models.vision.hough_geometry.evidence_cleanup_connections`, less
-        ``"hough_to_levels"``), ``"cleanup_to_memory"``, ``"any_to_memory"``, ``"memory_self"``.
-        Each (pre, post, weight) with indices within the layers (:attr:`angle_layout`).
+        One Synapses object per connection between two layers: ``"input_to_hough"``,
+        ``"hough_to_readout"``, ruler: ``"readout_to_cleanup"``, ``"cleanup_to_memory"``,
+        ``"memory_self"``; evidence: those of :meth:`_evidence_connections`. Brian2 names: the key,
+        prefixed with ``hough_``.
     dt_us : float
         Step (µs).
     pipeline_latency_s : float
@@ -249,7 +251,6 @@ class SpikingHoughNetwork(MemoryReadout):
     def _build(self, monitor_layers):
         p = self.params
         dt = p.dt
-        angle_tau = decay_steps_to_tau(p.angle_decay_steps, dt)
         take_event_count = _event_count_function(self._counts, self._ring_steps)
         # one clock for every object: Brian2 then skips the per-step bookkeeping of several clocks
         clock = b2.Clock(dt=dt, name="hough_clock")
@@ -270,135 +271,123 @@ class SpikingHoughNetwork(MemoryReadout):
         hough = lif_group(p.n_theta * p.n_r, LAYER_NAMES["hough"], v_th=p.hough_threshold, dt=dt,
                           refractory_steps=p.hough_refractory_steps, clock=clock,
                           role=f"Hough space, {p.n_theta} θ × {p.n_r} r, neuron k·{p.n_r} + b", **decays)
-        # The three angle layers have the same compartment (memoryless, one threshold), so they are
-        # one group of 3 × n_theta compartments with a subgroup per layer: one state update, one
-        # threshold and one reset per step instead of three (the per-object cost of a Brian2 step
-        # dominates at these sizes), and one Synapses object for all connections among them.
-        n = p.n_theta
-        evidence = p.cleanup_rule == "evidence"
-        layout = self._angle_layout()
-        self.angle_layout = layout
-        if evidence:
-            role = (f"angle layers, index = line angle (-90° + {180 / n:g}°·index) within each: read-out [0, {n}) "
-                    f"and its delayed copies [{n}, {layout['history'][1]}), "
-                    + ", ".join(f"{name} [{a}, {b})" for name, (a, b) in layout.items()
-                                if name not in ("readout", "history")))
-        else:
-            role = (f"angle layers, index = line angle (-90° + {180 / n:g}°·index): read-out [0, {n}), "
-                    f"clean-up [{n}, {2 * n}), memory [{2 * n}, {3 * n})")
-        angles = lif_group(layout["any" if evidence else "memory"][1], LAYER_NAMES["angles"], v_th=p.angle_threshold,
-                           dt=dt, tau_v=angle_tau, clock=clock, role=role)
-        readout, cleanup, memory = (angles[slice(*layout[name])] for name in ("readout", "cleanup", "memory"))
-        declare_role(readout, "angle read-out: any r of one θ")
-        if evidence:
-            declare_role(cleanup, "clean-up: one winner per step, the angle with the most votes (neuron l·n + m: "
-                                  "angle m at level l + 1)")
-        else:
-            declare_role(cleanup, "clean-up: one winner among the active read-out angles (strict order)")
-        declare_role(memory, "memory: keeps the last angle (self-excitation), overwritten by a new winner")
+        self.groups = {"input": inputs, "hough": hough}
+        # the angle layers: one lif_group each, all with the same memoryless compartment
+        angle_tau = decay_steps_to_tau(p.angle_decay_steps, dt)
+        for layer, (size, role) in self._angle_layers().items():
+            self.groups[layer] = lif_group(size, ANGLE_LAYER_NAMES[layer], v_th=p.angle_threshold, dt=dt,
+                                           tau_v=angle_tau, clock=clock, role=role)
 
         pre, post = geometry.hough_connections(self.width, self.height, p.n_theta, p.n_r, p.r_bin_px,
                                                p.downsample_shift)
         # lif_synapses adds w per spike; the second statement adds w per further event of the cell
         # in that step, so one step of a cell adds w · event_count in all.
-        input_to_hough = lif_synapses(
+        self.synapses = {"input_to_hough": lif_synapses(
             inputs, hough, "hough_input_to_hough", weight=p.hough_weight, i=pre, j=post, share_clock=True,
             extra_on_pre=(input_statements(hough, "w * (event_count_pre - 1)")
                           if p.input_spikes == "graded" else ""),
-            role="binary Hough connection r = x·cos θ + y·sin θ; adds w · (events of the cell in its step)")
+            role="binary Hough connection r = x·cos θ + y·sin θ; adds w · (events of the cell in its step)")}
         pre, post = geometry.readout_connections(p.n_theta, p.n_r)
-        hough_to_readout = lif_synapses(hough, angles, "hough_to_readout", weight=p.readout_weight, i=pre, j=post,
-                                        share_clock=True,
-                                        role="all r of one θ to its angle neuron")
-        if evidence:
-            vote_synapses, routes = self._evidence_connections(inputs, hough, angles)
-            role = ("read-out history (delayed copies); votes → levels (awake sets the level); levels → clean-up "
-                    "(most votes wins) and → any; clean-up → memory (same +), any → memory (all -: overwrite); "
-                    "memory → itself (+: hold)")
-        else:
-            vote_synapses, routes = {}, self._ruler_connections()
-            role = ("read-out → clean-up (same angle +, better-ranked angles -); clean-up → "
-                    "memory (same +, others -: overwrite); memory → itself (+: hold)")
-        start = {name: first for name, (first, _) in layout.items()}
-        pre = np.concatenate([c[0] + start[routes[k][0]] for k, c in self.angle_connections.items()])
-        post = np.concatenate([c[1] + start[routes[k][1]] for k, c in self.angle_connections.items()])
-        weight = np.concatenate([c[2] for c in self.angle_connections.values()])
-        angle_layers = lif_synapses(angles, angles, "hough_angle_layers", weight=weight, i=pre, j=post,
-                                    share_clock=True, role=role)
+        self.synapses["hough_to_readout"] = lif_synapses(hough, self.groups["readout"], "hough_to_readout",
+                                                         weight=p.readout_weight, i=pre, j=post, share_clock=True,
+                                                         role="all r of one θ to its angle neuron")
+        parts = self._evidence_connections() if p.cleanup_rule == "evidence" else self._ruler_connections()
+        for key, (source, target, (pre, post, weight), role) in parts.items():
+            if len(pre):
+                name = key if key.startswith("hough_") else f"hough_{key}"
+                self.synapses[key] = lif_synapses(self.groups[source], self.groups[target], name,
+                                                  weight=weight, i=pre, j=post, share_clock=True, role=role)
 
-        self.groups = {"input": inputs, "hough": hough, "angles": angles,
-                       "readout": readout, "cleanup": cleanup, "memory": memory}
-        self.synapses = {"input_to_hough": input_to_hough, "hough_to_readout": hough_to_readout,
-                         **vote_synapses, "angle_layers": angle_layers}
         self.monitors = {layer: b2.SpikeMonitor(self.groups[layer], name=f"{LAYER_NAMES[layer]}_spikes")
                          for layer in sorted(monitor_layers)}
-        self.network = b2.Network(inputs, reader, hough, angles, *self.synapses.values(),
-                                  *self.monitors.values(), name="hough_snn_network")
+        self.network = b2.Network(reader, *self.groups.values(), *self.synapses.values(), *self.monitors.values(),
+                                  name="hough_snn_network")
         self.network.schedule = list(LOIHI_SCHEDULE)
         self._clock = clock
         self.network.store("initial")
 
-    def _angle_layout(self):
-        """(first, end) index of each angle layer in the ``hough_angles`` group, by the clean-up rule."""
+    def _angle_layers(self):
+        """(size, role) of each layer after the Hough layer, by the clean-up rule, in their order."""
         p, n = self.params, self.n_angles
+        angle = f"index = line angle -90° + {180 / n:g}°·index"
+        readout = (n, f"angle read-out: any r of one θ ({angle})")
+        memory = (n, f"memory: keeps the last angle (self-excitation), overwritten by a new winner ({angle})")
         if p.cleanup_rule == "ruler":
-            return {"readout": (0, n), "cleanup": (n, 2 * n), "memory": (2 * n, 3 * n)}
-        rows = max(p.evidence_window_steps - 1, 1)  # read-out + its delayed copies (the history)
+            return {"readout": readout,
+                    "cleanup": (n, f"clean-up: one winner among the active read-out angles, strict order ({angle})"),
+                    "memory": memory}
+        rows = max(p.evidence_window_steps - 1, 1)  # the read-out and its delayed copies
         levels = geometry.evidence_levels(p.evidence_half_width, p.evidence_window_steps, p.evidence_inner_half_width)
-        layout = {"readout": (0, n), "history": (0, rows * n), "levels": (rows * n, (rows + levels) * n)}
-        layout["cleanup"] = (layout["levels"][1], layout["levels"][1] + levels * n)
-        layout["memory"] = (layout["cleanup"][1], layout["cleanup"][1] + n)
-        layout["awake"] = (layout["memory"][1], layout["memory"][1] + 1)
-        layout["any"] = (layout["awake"][1], layout["awake"][1] + 1)
-        return layout
+        layers = {"readout": readout}
+        if rows > 1:
+            layers["delayed"] = ((rows - 1) * n, f"the read-out delayed by 1 .. {rows - 1} steps, neuron "
+                                                 f"(d - 1)·{n} + angle for a delay of d steps")
+        layers.update({
+            "levels": (levels * n, f"vote levels: neuron angle·{levels} + l - 1 fires with >= l votes for the angle"),
+            "cleanup": (levels * n, f"clean-up: one winner per step, the angle with the most votes (neuron "
+                                    f"(l - 1)·{n} + angle: the angle at level l)"),
+            "memory": memory,
+            "awake": (1, "awake: fires from the first input event on, sets the levels' thresholds"),
+            "any": (1, "any: fires with every winner, tells the memory to drop the stored angle"),
+        })
+        return layers
 
     def _ruler_connections(self):
-        """Set :attr:`angle_connections` for the ruler; returns each part's (source, target) layer."""
+        """Each connection after the read-out: (source layer, target layer, (pre, post, weight), role)."""
         p, n = self.params, self.n_angles
-        pre_c, post_c, w_c = geometry.cleanup_connections(n, p.cleanup_excitation, p.cleanup_inhibition)
-        pre_m, post_m, w_m = geometry.memory_connections(n, p.memory_input_weight, p.memory_overwrite_inhibition)
         index = np.arange(n)
-        self.angle_connections = {
-            "readout_to_cleanup": (pre_c, post_c, w_c),
-            "cleanup_to_memory": (pre_m, post_m, w_m),
-            "memory_self": (index, index, np.full(n, float(p.memory_self_weight))),
+        return {
+            "readout_to_cleanup": ("readout", "cleanup", geometry.cleanup_connections(
+                n, p.cleanup_excitation, p.cleanup_inhibition), "same angle +, better-ranked angles -"),
+            "cleanup_to_memory": ("cleanup", "memory", geometry.memory_connections(
+                n, p.memory_input_weight, p.memory_overwrite_inhibition), "same angle +, others -: overwrite"),
+            "memory_self": ("memory", "memory", (index, index, np.full(n, float(p.memory_self_weight))),
+                            "self-excitation: hold the angle"),
         }
-        return {"readout_to_cleanup": ("readout", "cleanup"), "cleanup_to_memory": ("cleanup", "memory"),
-                "memory_self": ("memory", "memory")}
 
-    def _evidence_connections(self, inputs, hough, angles):
-        """The evidence clean-up's synapses from other groups, and :attr:`angle_connections`.
+    def _evidence_connections(self):
+        """Each connection of the evidence clean-up: (source layer, target layer, (pre, post, weight), role).
 
-        Returns
-        -------
-        (dict, dict)
-            ``{"hough_to_levels": ..., "input_to_awake": ...}`` (Brian2 Synapses), and each part of
-            :attr:`angle_connections`'s (source, target) layer in :attr:`angle_layout`.
+        :func:`models.vision.hough_geometry.evidence_cleanup_connections` numbers the read-out and
+        its delayed copies as one *history* (row 0 the read-out); its parts are cut here at the
+        read-out's end into the two layers.
         """
-        p, n, layout = self.params, self.n_angles, self.angle_layout
+        p, n = self.params, self.n_angles
         votes = geometry.evidence_cleanup_connections(n, p.n_r, p.evidence_half_width, p.evidence_window_steps,
                                                       p.evidence_inner_half_width, p.cleanup_excitation,
                                                       p.cleanup_inhibition)
-        pre, post, weight = votes.pop("hough_to_levels")
-        hough_to_levels = lif_synapses(hough, angles, "hough_to_levels", weight=weight, i=pre,
-                                       j=post + layout["levels"][0], share_clock=True,
-                                       role="every Hough spike is a vote for the levels of the angles within "
-                                            "evidence_half_width (newest step of the clean-up's window)")
-        input_to_awake = lif_synapses(inputs, angles, "hough_input_to_awake", weight=1.0,
-                                      i=np.arange(self.n_cells), j=np.full(self.n_cells, layout["awake"][0]),
-                                      share_clock=True, role="any input event wakes the awake neuron")
-        levels = (layout["levels"][1] - layout["levels"][0]) // n
+        levels = geometry.evidence_levels(p.evidence_half_width, p.evidence_window_steps, p.evidence_inner_half_width)
+        memory = geometry.evidence_memory_connections(n, levels, p.evidence_memory_input_weight,
+                                                      p.memory_overwrite_inhibition)
         index = np.arange(n)
-        self.angle_connections = dict(votes)
-        self.angle_connections.update(geometry.evidence_memory_connections(
-            n, levels, p.evidence_memory_input_weight, p.memory_overwrite_inhibition))
-        self.angle_connections["memory_self"] = (index, index, np.full(n, float(p.memory_self_weight)))
-        routes = {"history_to_history": ("history", "history"), "history_to_levels": ("history", "levels"),
-                  "awake_self": ("awake", "awake"), "awake_to_levels": ("awake", "levels"),
-                  "levels_to_winners": ("levels", "cleanup"), "levels_to_any": ("levels", "any"),
-                  "cleanup_to_memory": ("cleanup", "memory"), "any_to_memory": ("any", "memory"),
-                  "memory_self": ("memory", "memory")}
-        return {"hough_to_levels": hough_to_levels, "input_to_awake": input_to_awake}, routes
+        parts = {
+            "hough_to_levels": ("hough", "levels", votes["hough_to_levels"],
+                                "every Hough spike is a vote for the levels of the angles within evidence_half_width "
+                                "(newest step of the clean-up's window)"),
+            "input_to_awake": ("input", "awake", (np.arange(self.n_cells), np.zeros(self.n_cells, np.int64),
+                                                  np.ones(self.n_cells)), "any input event wakes the awake neuron"),
+        }
+        for source in ("readout", "delayed"):
+            for target in ("delayed", "levels"):
+                pre, post, weight = votes["history_to_history" if target == "delayed" else "history_to_levels"]
+                keep = (pre < n) if source == "readout" else (pre >= n)
+                pre = pre[keep] - (0 if source == "readout" else n)
+                post = post[keep] - (n if target == "delayed" else 0)
+                parts[f"{source}_to_{target}"] = (source, target, (pre, post, weight[keep]),
+                                                  "delayed copy of the read-out" if target == "delayed"
+                                                  else "a vote of an older step for the levels nearby")
+        parts.update({
+            "awake_self": ("awake", "awake", votes["awake_self"], "self-excitation: awake from the first event on"),
+            "awake_to_levels": ("awake", "levels", votes["awake_to_levels"], "level l's threshold: -(l - 1)"),
+            "levels_to_cleanup": ("levels", "cleanup", votes["levels_to_winners"],
+                                  "own level +, any level above and a better-ranked angle's same level -"),
+            "levels_to_any": ("levels", "any", votes["levels_to_any"], "every first level: a winner exists"),
+            "cleanup_to_memory": ("cleanup", "memory", memory["cleanup_to_memory"], "the winner's angle +"),
+            "any_to_memory": ("any", "memory", memory["any_to_memory"], "every memory -: overwrite"),
+            "memory_self": ("memory", "memory", (index, index, np.full(n, float(p.memory_self_weight))),
+                            "self-excitation: hold the angle"),
+        })
+        return parts
 
     # ------------------------------------------------------------------ running
     @property
@@ -523,7 +512,7 @@ def build_vision_network(width=240, height=180, params=None):
 def build_evidence_vision_network(width=240, height=180):
     """The vision network with the evidence clean-up (``cleanup_rule="evidence"``), for the Loihi checker.
 
-    ``python -m loihi_constraints report models.vision.hough_snn:build_evidence_vision_network``: 113
+    ``python -m loihi_constraints report models.vision.hough_snn:build_evidence_vision_network``: 25
     cores of one chip (the ruler's network, ``vision``, 5).
     """
     return SpikingHoughNetwork(width=width, height=height, params=HoughParameters(cleanup_rule="evidence"))
