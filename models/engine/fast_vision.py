@@ -24,7 +24,6 @@ computes steps; :attr:`FastHoughNetwork.engine_network` is a Brian2 ``Network`` 
 millisecond, so that a loop's ``when="start"`` operation sees the same state as with Brian2.
 """
 
-
 import brian2 as b2
 import numpy as np
 
