@@ -24,8 +24,8 @@ from models.engine.common import FastEngineError, mark_executed, numpy_descripti
 from models.engine.controller_description import G_FIRE, G_START, G_STOP, CompiledController, compile_controller
 from models.engine.controller_kernel import advance_controller
 
-__all__ = ["CompiledController", "compile_controller", "FastPDController", "build_fast_controller",
-           "numpy_description", "take_over_controller"]
+# compile_controller, CompiledController and numpy_description stay importable from here
+__all__ = ["FastPDController", "build_fast_controller", "take_over_controller"]
 
 #: A ``lastspike`` long before every run (Brian2 starts it at −10⁴ s).
 _NEVER = -(2 ** 40)

@@ -37,20 +37,15 @@ from models.vision.hough_snn import HoughNetworkError, SpikingHoughNetwork
 from models.vision.input_queue import F_T0_US, FEED_OK, feed_parameters, queue_events
 from plant.angles import wrap_axial
 
+# the engine's names (FastEngineError, compile_network, CompiledNetwork, NetworkExecutor, MODE_SCAN,
+# MODE_FUSED, numpy_sum) stay importable from here; they are documented in their own modules
 __all__ = [
-    "FastEngineError",
-    "CompiledNetwork",
-    "compile_network",
-    "NetworkExecutor",
     "FastHoughNetwork",
     "estimate_angles_fast",
     "executes",
     "build_fast_parts",
     "run_closed_loop_fast",
     "closed_loop_trial",
-    "MODE_SCAN",
-    "MODE_FUSED",
-    "numpy_sum",
     "doubled_angle_mean_of_sums",
 ]
 

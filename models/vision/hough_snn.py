@@ -100,12 +100,9 @@ from models.vision.hough_parameters import (CLEANUP_RULES, HOUGH_DECAY_READINGS,
 from models.vision.hough_readout import MemoryReadout, check_events, run_recording
 from plant.events import EVENT_DTYPE
 
+# HoughParameters, HoughNetworkError and the rule names stay importable from here (documented in
+# models.vision.hough_parameters)
 __all__ = [
-    "HoughNetworkError",
-    "HoughParameters",
-    "CLEANUP_RULES",
-    "HOUGH_DECAY_READINGS",
-    "INPUT_SPIKES",
     "SpikingHoughNetwork",
     "build_vision_network",
     "build_evidence_vision_network",
