@@ -19,7 +19,7 @@ from loihi_constraints.compartment import LOIHI_SCHEDULE
 from models.errors import ModelError
 
 __all__ = ["FastEngineError", "normalise_code", "timestep", "check_schedule", "neuron_groups", "check_pathway",
-           "csr_rows", "concatenate", "mark_executed", "numpy_description"]
+           "synapse_arrays", "csr_rows", "concatenate", "mark_executed", "numpy_description"]
 
 
 class FastEngineError(ModelError, ValueError):
@@ -76,6 +76,14 @@ def check_pathway(syn, dt_s, caller):
                               "only the one-step transmission (delay 0)")
 
 
+def synapse_arrays(syn):
+    """``(pre, post, w)`` of every synapse in Brian2's synapse order (int64, int64, float64); pre and
+    post index the underlying groups (also when a subgroup was connected)."""
+    return (np.asarray(syn.variables["_synaptic_pre"].get_value(), dtype=np.int64),
+            np.asarray(syn.variables["_synaptic_post"].get_value(), dtype=np.int64),
+            np.asarray(syn.variables["w"].get_value(), dtype=np.float64))
+
+
 def csr_rows(syn, n_rows, row_offset, post_offset, synapse_offset):
     """A pathway's synapses as CSR rows by presynaptic neuron, in ascending Brian2 synapse index.
 
@@ -97,9 +105,8 @@ def csr_rows(syn, n_rows, row_offset, post_offset, synapse_offset):
         Row pointers (``n_rows + 1``, from ``synapse_offset``), targets, weights, and the position in
         the concatenated arrays of each Brian2 synapse index (int64, float64).
     """
-    pre = np.asarray(syn.variables["_synaptic_pre"].get_value(), dtype=np.int64) + int(row_offset)
-    post = np.asarray(syn.variables["_synaptic_post"].get_value(), dtype=np.int64)
-    weight = np.asarray(syn.variables["w"].get_value(), dtype=np.float64)
+    pre, post, weight = synapse_arrays(syn)
+    pre = pre + int(row_offset)
     by_pre = np.argsort(pre, kind="stable")  # ascending synapse index within each neuron
     counts = np.bincount(pre, minlength=int(n_rows))
     indptr = int(synapse_offset) + np.concatenate(([0], np.cumsum(counts))).astype(np.int64)

@@ -15,8 +15,11 @@ test are one pass. Fusing changes no spike: every compartment of a kernel group 
 tested and reset by the same operations as in its own layer, and each synaptic pathway still
 delivers, in Brian2's order of the pathways, the spikes of its own source layer only (the kernel
 takes them from the kernel group's ascending spike list by a binary search of the layer's range),
-so every ``v`` sees the same additions in the same order (``tests/test_fast_vision.py`` compares
-the fused and the unfused executions with Brian2's, spike for spike).
+so every ``v`` sees the same additions in the same order. Likewise the pathways out of one kernel
+group into one kernel group are joined into one kernel pathway where that is exact
+(:func:`_merge_pathways`): the three pathways among the angle layers are one pass over their
+spikes. ``tests/test_fast_vision.py`` compares the fused and the unfused executions with Brian2's,
+spike for spike.
 """
 
 import math
@@ -25,8 +28,8 @@ import brian2 as b2
 import numpy as np
 
 from loihi_constraints.compartment import parameters_of
-from models.engine.common import (FastEngineError, check_pathway, check_schedule, concatenate, csr_rows,
-                                  neuron_groups, normalise_code, timestep)
+from models.engine.common import (FastEngineError, check_pathway, check_schedule, concatenate, neuron_groups,
+                                  normalise_code, synapse_arrays, timestep)
 
 __all__ = ["CompiledNetwork", "compile_network", "KIND_INPUT", "KIND_LIF"]
 
@@ -203,6 +206,43 @@ def _fusion_key(kind, factor, v_th, refractory, name):
     return ("lif", factor, v_th, refractory) if kind == KIND_LIF else ("input", name)
 
 
+def _commute(record, members):
+    """Whether a pathway and a group of pathways change no common ``v`` (their targets are disjoint):
+    then either may run first, with the same additions in each ``v``."""
+    for other in members:
+        if other["target_layer"] != record["target_layer"]:
+            continue  # different layers: disjoint ranges of the index space
+        if np.intersect1d(record["targets"], other["targets"], assume_unique=True).size:
+            return False
+    return True
+
+
+def _merge_pathways(records):
+    """Pathways (in Brian2's order) joined where one kernel pathway executes them exactly.
+
+    A pathway joins an earlier group of pathways from the same kernel group into the same kernel
+    group, without the event-count term, when its source layer lies after theirs in the index
+    space: the merged pathway takes the spikes in ascending index, so the earlier pathways' sources
+    come first, as in Brian2's order. To reach that group it moves before the pathways in between,
+    which is exact only when it shares no target with them (:func:`_commute`); the spikes, and every
+    ``v``'s additions in their order, are Brian2's. The angle layers' three pathways become one.
+    """
+    merged = []
+    for record in records:
+        for members in reversed(merged):
+            last = members[-1]
+            if (not record["count"] and not last["count"] and record["group"] == last["group"]
+                    and record["target"] == last["target"] and record["start"] >= last["stop"]):
+                members.append(record)
+                break
+            if not _commute(record, members):
+                merged.append([record])
+                break
+        else:
+            merged.append([record])
+    return merged
+
+
 def compile_network(network, fuse=True):
     """Read a built Brian2 network of :mod:`loihi_constraints.compartment` groups into a :class:`CompiledNetwork`.
 
@@ -212,7 +252,8 @@ def compile_network(network, fuse=True):
         The network (its schedule must be :data:`loihi_constraints.compartment.LOIHI_SCHEDULE`). Monitors,
         the input reader and network operations are ignored (the executor does their work).
     fuse : bool
-        Fuse the layers of one compartment into one kernel group (the same spikes, fewer passes).
+        Fuse the layers of one compartment into one kernel group, and the pathways that one kernel
+        pathway executes exactly into one (:func:`_merge_pathways`): the same spikes, fewer passes.
 
     Returns
     -------
@@ -271,32 +312,42 @@ def compile_network(network, fuse=True):
         pathways.append((order[syn.pre.name], syn))
     pathways.sort(key=lambda item: item[0])
 
-    indptr_parts, post_parts, weight_parts = [], [], []
-    rows = {key: [] for key in ("name", "source", "target", "start", "stop", "base", "count")}
-    base, synapse_offset = 0, 0
+    records = []
     smallest = np.full(len(group_members), np.inf)  # the smallest non-zero |w| into each kernel group
     for _, syn in pathways:
-        # _synaptic_pre/_post index the underlying groups (also when a subgroup was connected)
         source, target = layer_of[_underlying(syn.source).name], layer_of[_underlying(syn.target).name]
         count_term = _pathway_terms(syn)
         if count_term and layer_group[source] != input_group:
             raise FastEngineError(f"compile_network: synapses {syn.name} read event_count_pre from a group that is "
                                   "not the input group")
-        n_src = layer_stop[source] - layer_start[source]
-        indptr, post, weight, _ = csr_rows(syn, n_src, 0, layer_start[target], synapse_offset)
-        indptr_parts.append(indptr)
-        post_parts.append(post)
-        weight_parts.append(weight)
+        pre, post, weight = synapse_arrays(syn)
         nonzero = np.abs(weight[weight != 0])
         if nonzero.size:
             g_tgt = layer_group[target]
             smallest[g_tgt] = min(smallest[g_tgt], float(nonzero.min()))
-        for key, value in (("name", syn.pre.name), ("source", layer_group[source]), ("target", layer_group[target]),
-                           ("start", layer_start[source]), ("stop", layer_stop[source]), ("base", base),
-                           ("count", count_term)):
+        records.append({"name": syn.pre.name, "group": layer_group[source], "target": layer_group[target],
+                        "start": layer_start[source], "stop": layer_stop[source], "count": count_term,
+                        "pre": pre + layer_start[source], "post": post + layer_start[target], "weight": weight,
+                        "target_layer": target, "targets": np.unique(post)})
+    merged = _merge_pathways(records) if fuse else [[record] for record in records]
+
+    indptr_parts, post_parts, weight_parts = [], [], []
+    rows = {key: [] for key in ("name", "source", "target", "start", "stop", "base", "count")}
+    base, synapse_offset = 0, 0
+    for members in merged:
+        start, stop = members[0]["start"], members[-1]["stop"]
+        pre = np.concatenate([m["pre"] for m in members]) - start
+        by_pre = np.argsort(pre, kind="stable")  # ascending source, then Brian2's synapse order
+        counts = np.bincount(pre, minlength=stop - start)
+        indptr_parts.append(synapse_offset + np.concatenate(([0], np.cumsum(counts))).astype(np.int64))
+        post_parts.append(np.concatenate([m["post"] for m in members])[by_pre])
+        weight_parts.append(np.concatenate([m["weight"] for m in members])[by_pre])
+        for key, value in (("name", "+".join(m["name"] for m in members)), ("source", members[0]["group"]),
+                           ("target", members[0]["target"]), ("start", start), ("stop", stop), ("base", base),
+                           ("count", members[0]["count"])):
             rows[key].append(value)
-        base += n_src + 1
-        synapse_offset += len(weight)
+        base += stop - start + 1
+        synapse_offset += len(pre)
 
     first = [compiled[members[0]] for members in group_members]
     group_kind = np.asarray([kind for kind, _, _, _ in first], dtype=np.int8)
