@@ -71,14 +71,19 @@ class UnfusedHoughNetwork(FastHoughNetwork):
 
 
 def test_angle_layers_run_as_one_kernel_group_and_unfused_give_the_same_spikes(both_runs, horizon_events):
-    """The description's three angle groups are one kernel group (one pass); each layer's own
-    kernel group gives the same spikes of every layer and the same v as Brian2."""
+    """The description's three angle groups are one kernel group and their pathways one kernel
+    pathway (one pass each); each layer and pathway on its own gives the same spikes of every
+    layer and the same v as Brian2."""
     brian, brian_out, fast, fast_out = both_runs
     c = fast.compiled
     assert sorted(c.group_names) == ["hough_cleanup+hough_memory+hough_readout", "hough_input", "hough_layer"]
     assert len(c.layer_names) == 5 and len(set(c.layer_group.tolist())) == 3
+    # the three pathways among the angle layers are one kernel pathway (Brian2's five objects: three)
+    assert c.pathway_names[0] == "hough_cleanup_to_memory_pre+hough_memory_self_pre+hough_readout_to_cleanup_pre"
+    assert len(c.pathway_names) == 3
     unfused = UnfusedHoughNetwork(WIDTH, HEIGHT, monitor_layers=LAYERS[:-1])
     assert sorted(unfused.compiled.group_names) == sorted(c.layer_names)
+    assert len(unfused.compiled.pathway_names) == 5
     out = estimate_angles_fast(horizon_events, WIDTH, HEIGHT, network=unfused)
     for a, b in zip(out, brian_out):
         np.testing.assert_array_equal(a, b)
