@@ -13,9 +13,9 @@ same decay factor, threshold and refractory period; the angle layers of the visi
 fused into one *kernel group*, one contiguous range of the index space whose decay and threshold
 test are one pass. Fusing changes no spike: every compartment of a kernel group is decayed,
 tested and reset by the same operations as in its own layer, and each synaptic pathway still
-delivers, in Brian2's order of the pathways, the spikes of its own source layer only (the kernel
-takes them from the kernel group's ascending spike list by a binary search of the layer's range),
-so every ``v`` sees the same additions in the same order. Likewise the pathways out of one kernel
+delivers, in Brian2's order of the pathways, the spikes of its own source layer only (its rows of
+the other layers' compartments are empty), so every ``v`` sees the same additions in the same
+order. Likewise the pathways out of one kernel
 group into one kernel group are joined into one kernel pathway where that is exact
 (:func:`_merge_pathways`): the three pathways among the angle layers are one pass over their
 spikes. ``tests/test_fast_vision.py`` compares the fused and the unfused executions with Brian2's,
@@ -89,17 +89,17 @@ class CompiledNetwork:
     pathway_source, pathway_target : numpy.ndarray
         Source and target kernel group of each pathway.
     pathway_source_start, pathway_source_stop : numpy.ndarray
-        Global index range of each pathway's source layer.
+        Global index range of each pathway's source layers (from the first's start to the last's end).
     pathway_indptr_base : numpy.ndarray
-        Offset of each pathway's row pointers in :attr:`indptr` (row 0: the source layer's first
-        neuron).
+        Offset of each pathway's row pointers in :attr:`indptr` (one row per compartment of the
+        source kernel group, empty outside the source layers).
     pathway_count_term : numpy.ndarray
         Whether the pathway also adds ``w · (event_count_pre - 1)`` (bool).
     pathway_uniform, pathway_weight : numpy.ndarray
         Whether all synapses of a pathway have one weight, and that weight (the same float).
     indptr, post, weight : numpy.ndarray
         Concatenated CSR of all pathways by presynaptic neuron (uint64, uint32, float64): synapses of
-        neuron ``i`` of pathway ``p``'s source layer are ``indptr[base_p + i] .. indptr[base_p + i + 1]``
+        neuron ``i`` of pathway ``p``'s source kernel group are ``indptr[base_p + i] .. indptr[base_p + i + 1]``
         (ascending Brian2 synapse index), targets in the global index space.
     input_group : int
         Kernel group of the input layer (-1 when there is none).
@@ -335,7 +335,9 @@ def compile_network(network, fuse=True):
     rows = {key: [] for key in ("name", "source", "target", "start", "stop", "base", "count")}
     base, synapse_offset = 0, 0
     for members in merged:
-        start, stop = members[0]["start"], members[-1]["stop"]
+        # rows for the whole source kernel group (empty outside the source layers): the kernel then
+        # reads the kernel group's spike list without looking for a layer's range in it
+        start, stop = group_start[members[0]["group"]], group_stop[members[0]["group"]]
         pre = np.concatenate([m["pre"] for m in members]) - start
         by_pre = np.argsort(pre, kind="stable")  # ascending source, then Brian2's synapse order
         counts = np.bincount(pre, minlength=stop - start)
@@ -343,7 +345,8 @@ def compile_network(network, fuse=True):
         post_parts.append(np.concatenate([m["post"] for m in members])[by_pre])
         weight_parts.append(np.concatenate([m["weight"] for m in members])[by_pre])
         for key, value in (("name", "+".join(m["name"] for m in members)), ("source", members[0]["group"]),
-                           ("target", members[0]["target"]), ("start", start), ("stop", stop), ("base", base),
+                           ("target", members[0]["target"]), ("start", members[0]["start"]),
+                           ("stop", members[-1]["stop"]), ("base", base),
                            ("count", members[0]["count"])):
             rows[key].append(value)
         base += stop - start + 1

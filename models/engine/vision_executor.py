@@ -15,7 +15,7 @@ from models.engine.common import FastEngineError
 from models.engine.vision_description import KIND_LIF
 from models.engine.vision_kernel import (G_FLUSH_PERIOD, G_KIND, G_MODE, G_REFRACTORY, G_START, G_STOP, GF_FACTOR,
                                          GF_FLUSH, GF_V_TH, MODE_FUSED, MODE_SCAN, P_BASE, P_COLUMNS, P_COUNT,
-                                         P_SOURCE, P_SOURCE_START, P_SOURCE_STOP, P_TARGET, P_UNIFORM,
+                                         P_SOURCE, P_TARGET, P_UNIFORM,
                                          PAIRWISE_DEPTH, S_ALWAYS_SCAN, S_GROUPS_AT, S_GROUPS_F_AT, S_HEADER,
                                          S_INPUT_GROUP, S_LIST_COUNT_AT, S_LISTS_AT, S_N_GROUPS, S_N_PATHWAYS,
                                          S_N_VIEWS, S_PATHWAYS_AT, S_RECORDED, S_RING_AT, S_RING_LENGTH,
@@ -196,8 +196,6 @@ class NetworkExecutor:
         pathways[:, P_BASE] = c.pathway_indptr_base
         pathways[:, P_COUNT] = c.pathway_count_term
         pathways[:, P_UNIFORM] = c.pathway_uniform
-        pathways[:, P_SOURCE_START] = c.pathway_source_start
-        pathways[:, P_SOURCE_STOP] = c.pathway_source_stop
         ring_length = max(self._window_samples, PAIRWISE_DEPTH)
         int_parts = [("groups", groups.size), ("pathways", pathways.size), ("views", self._view_table.size),
                      ("list_count", n_groups), ("lists", c.n_neurons), ("ring", 5 * ring_length)]

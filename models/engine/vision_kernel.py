@@ -10,7 +10,7 @@ One call of :func:`advance_kernel` computes steps in the order of
    non-refractory compartment decays, ``v = exp(-dt/tau_v) · v`` (the factor computed once, with
    the same C ``exp`` of the same ``(-dt)/tau_v`` that Brian2's generated code computes);
 2. ``synapses``: each synaptic pathway in Brian2's order (sorted by name within the slot), for
-   each neuron of its source layer that spiked in the previous step (ascending index), each of its synapses
+   each neuron of its source layers that spiked in the previous step (ascending index), each of its synapses
    (ascending synapse index): ``v_post += w`` and, where the statement is there,
    ``v_post += w · (event_count_pre - 1)``, both only when the target is not refractory, as two
    separate float additions like Brian2's loop;
@@ -84,9 +84,9 @@ MODE_SCAN, MODE_FUSED = 0, 1
 # Columns of NetworkExecutor's int64 group table, float64 group table and int64 pathway table.
 G_START, G_STOP, G_KIND, G_REFRACTORY, G_MODE, G_FLUSH_PERIOD = range(6)
 GF_FACTOR, GF_V_TH, GF_FLUSH = range(3)
-P_SOURCE, P_TARGET, P_BASE, P_COUNT, P_UNIFORM, P_SOURCE_START, P_SOURCE_STOP = range(7)
+P_SOURCE, P_TARGET, P_BASE, P_COUNT, P_UNIFORM = range(5)
 #: Columns of the pathway table.
-P_COLUMNS = 7
+P_COLUMNS = 5
 # Entries of the header of NetworkExecutor's int64 array (scalars, then where each table starts).
 (S_RECORDED, S_WINDOW_HEAD, S_WINDOW_TOTAL, S_INPUT_GROUP, S_RING_STEPS, S_ALWAYS_SCAN, S_WINDOW_VIEW,
  S_WINDOW_SAMPLES, S_WINDOW_SAMPLES_NOW, S_N_GROUPS, S_N_PATHWAYS, S_N_VIEWS, S_GROUPS_AT, S_PATHWAYS_AT,
@@ -198,18 +198,6 @@ def _sort_ascending(a, lo, n):
 
 
 @njit(cache=True, nogil=True)
-def _lower_bound(a, lo, hi, value):
-    """First position in the ascending ``a[lo:hi]`` whose entry is >= ``value`` (``hi`` if none)."""
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if a[mid] < value:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
-
-
-@njit(cache=True, nogil=True)
 def advance_kernel(step0, n_steps, ints, floats, indptr, post, weight, v, last_step, event_count, counts,
                     slot_events, slot_cells, rec):
     """Compute steps ``step0 .. step0 + n_steps - 1``; returns the steps computed, fewer when ``rec``
@@ -301,14 +289,8 @@ def advance_kernel(step0, n_steps, ints, floats, indptr, post, weight, v, last_s
             g = pathways[p, P_SOURCE]
             target = pathways[p, P_TARGET]
             first = groups[g, G_START]
-            # the source layer's spikes: a range of its kernel group's ascending list
-            source_start = pathways[p, P_SOURCE_START]
-            base = pathways[p, P_BASE] - source_start
-            k0 = first
-            k1 = first + list_count[g]
-            if source_start != first or pathways[p, P_SOURCE_STOP] != groups[g, G_STOP]:
-                k0 = _lower_bound(spikes, k0, k1, source_start)
-                k1 = _lower_bound(spikes, k0, k1, pathways[p, P_SOURCE_STOP])
+            # rows for every compartment of the source kernel group (empty outside the source layers)
+            base = pathways[p, P_BASE] - first
             with_count = pathways[p, P_COUNT] != 0
             # a target of refractory period 1 step is never refractory here (it fired at most
             # in the previous step): no test. v += w * 0 is skipped (it changes no v but -0.0).
@@ -316,7 +298,7 @@ def advance_kernel(step0, n_steps, ints, floats, indptr, post, weight, v, last_s
             check = r_target != 1
             uniform = pathways[p, P_UNIFORM] != 0  # one weight for all: no weight to load per synapse
             w_all = pathway_weight[p]
-            for k in range(k0, k1):
+            for k in range(first, first + list_count[g]):
                 pre = spikes[k]
                 count_minus_one = event_count[pre] - 1
                 add_count = with_count and count_minus_one != 0
