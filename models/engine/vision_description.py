@@ -221,18 +221,21 @@ def _merge_pathways(records):
     """Pathways (in Brian2's order) joined where one kernel pathway executes them exactly.
 
     A pathway joins an earlier group of pathways from the same kernel group into the same kernel
-    group, without the event-count term, when its source layer lies after theirs in the index
-    space: the merged pathway takes the spikes in ascending index, so the earlier pathways' sources
-    come first, as in Brian2's order. To reach that group it moves before the pathways in between,
-    which is exact only when it shares no target with them (:func:`_commute`); the spikes, and every
-    ``v``'s additions in their order, are Brian2's. The angle layers' three pathways become one.
+    group, without the event-count term, when for each of them its source layer lies after theirs
+    in the index space or their targets are disjoint: the merged pathway takes the spikes in
+    ascending index (a neuron's synapses in the group's order), so a target that both reach gets
+    the earlier pathway's additions first, as in Brian2's order. To reach that group it moves
+    before the pathways in between, which is exact only when it shares no target with them
+    (:func:`_commute`); the spikes, and every ``v``'s additions in their order, are Brian2's. The
+    angle layers' three pathways become one.
     """
     merged = []
     for record in records:
         for members in reversed(merged):
-            last = members[-1]
-            if (not record["count"] and not last["count"] and record["group"] == last["group"]
-                    and record["target"] == last["target"] and record["start"] >= last["stop"]):
+            first = members[0]
+            if (not record["count"] and not first["count"] and record["group"] == first["group"]
+                    and record["target"] == first["target"]
+                    and all(record["start"] >= other["stop"] or _commute(record, [other]) for other in members)):
                 members.append(record)
                 break
             if not _commute(record, members):
