@@ -319,7 +319,7 @@ def test_the_vision_network_open_loop_equals_brian2(variant):
              for name, mon in monitors.items()}
     ours = {name: (i, np.round(t / engine.dt_s).astype(np.int64)) for name, (i, t) in spikes.items()}
     assert_same_spikes(brian, ours)
-    assert brian["hough_layer"][0].size > 100 and brian["hough_angles"][0].size > 100
+    assert brian["hough_layer"][0].size > 100 and brian["hough_memory"][0].size > 100
     assert np.any(m.event_count[:] > 1)  # graded input spikes: the payload is used
 
 
