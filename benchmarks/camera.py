@@ -10,7 +10,7 @@ machine the wall time also counts the time other processes hold the cores, and C
 measure of the goal's "one core". Where the sensor model offers more than one refractory rule,
 the rules other than the default are measured too (rows named after the rule).
 
-Goals (the issue's): a real-time factor of at most 0.1 at 1200 °/s on one core, and at least
+Goals (the project's): a real-time factor of at most 0.1 at 1200 °/s on one core, and at least
 10 M events per second (the sensor's own read-out rate).
 
 The closed loop's calling pattern is measured too: 1 ms calls of 21 samples (the

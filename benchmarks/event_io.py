@@ -1,7 +1,7 @@
 """Speed of reading and writing event files (plant.event_io).
 
 Rows: reading 30,000 lines of Event Camera Dataset text (the size of the shared ECD cuts; the goal
-"well under a second" is the issue's), reading/writing NPZ and HDF5 of one million events, and
+"well under a second" is the project's goal), reading/writing NPZ and HDF5 of one million events, and
 reading the other formats (AEDAT4, Prophesee EVT 3.0 / EVT 2.1 / DAT, jAER AEDAT 2.0, a ROS 1 bag),
 as events per second. The files are synthetic (seeded) and written to a temporary folder (the
 formats without a library writer by the tests' documented writers), so the benchmark needs no

@@ -22,13 +22,15 @@ def disk_events():
     return events, t_us + 1_700_000_123_457, angle
 
 
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
 @pytest.mark.parametrize("size", [1, 97, 5000, 10**6])
-def test_cpu_chunks_give_the_whole_array_rows(disk_events, size):
-    from models.vision.hough_cpu import estimate_angles_cpu
+def test_cpu_chunks_give_the_whole_array_rows(disk_events, size, engine):
+    from models.vision.hough_cpu import CpuHoughParameters, estimate_angles_cpu
 
     events = disk_events[0]
-    reference = estimate_angles_cpu(events, 240, 180)
-    blocks = list(hough_stream.stream_angles_cpu(chunked(events, size), 240, 180))
+    params = CpuHoughParameters(engine=engine)
+    reference = estimate_angles_cpu(events, 240, 180, params)
+    blocks = list(hough_stream.stream_angles_cpu(chunked(events, size), 240, 180, params))
     for got, expected in zip((np.concatenate([b[k] for b in blocks]) for k in range(3)), reference):
         np.testing.assert_array_equal(got, expected)
 

@@ -66,8 +66,8 @@ CPU_EVENT_TO_ESTIMATE_S = 12e-3
 CPU_HOST_LATENCY_S = round(CPU_EVENT_TO_ESTIMATE_S - USB_LATENCY_S - 0.5e-3 - CPU_PROCESSING_S, 9)
 
 #: Window of the least-squares slope of the 20 kHz encoder readings that gives the error's rate on
-#: the encoder path: :data:`models.control.controller_cpu.RATE_WINDOW_S` (10 ms, chosen there), the same
-#: measurement as the controller issue's own loop.
+#: the encoder path: :data:`models.control.controller_cpu.RATE_WINDOW_S` (10 ms, chosen there), the
+#: measurement of :func:`models.control.controller_cpu.run_pd_loop`.
 ENCODER_RATE_WINDOW_S = RATE_WINDOW_S
 
 #: Span of the finite difference of the smoothed spiking estimate that gives the error's rate on

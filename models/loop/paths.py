@@ -311,8 +311,7 @@ class EncoderFeedbackPath:
     The encoder is read at every plant sub-step (20 kHz, the AMT22's SPI limit); the error's rate
     is minus the least-squares slope of the readings over the last :data:`ENCODER_RATE_WINDOW_S`
     (plus the reference's own rate, zero for a set point), as in
-    :func:`models.control.controller_cpu.run_pd_loop`, so that Table I run through this loop and through
-    the controller issue's loop see the same measurement.
+    :func:`models.control.controller_cpu.run_pd_loop`, which measures through this path.
     """
 
     #: Samples kept before old ones are dropped (the 10 ms window at 20 kHz is 200) [chosen]:
@@ -369,8 +368,10 @@ class EncoderFeedbackPath:
         rate = None
         if len(t) >= 2:
             tw, yw = t[first:], self._reading[first:count]
-            tc = tw - tw.mean()
-            slope = float(np.dot(tc, yw - yw.mean()) / np.dot(tc, tc))
+            n = len(tw)
+            # np.add.reduce(x) / n is what x.mean() computes, without its dispatch per call
+            tc = tw - np.add.reduce(tw) / n
+            slope = float(np.dot(tc, yw - np.add.reduce(yw) / n) / np.dot(tc, tc))
             reference_rate = float(self.reference.rate_deg_s(t_s)) if hasattr(self.reference, "rate_deg_s") else 0.0
             rate = reference_rate - slope
         return (error, rate)

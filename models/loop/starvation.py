@@ -58,11 +58,11 @@ __all__ = [
     "diagnostics_cells",
 ]
 
-#: Distance from the horizon within which an event counts as on it (px) [issue's definition: 2 px].
+#: Distance from the horizon within which an event counts as on it (px) [chosen: 2 px, the project's definition of the diagnostics].
 ON_HORIZON_PX = 2.0
-#: Age above which an estimate is stale (ms) [issue's definition: 5 ms].
+#: Age above which an estimate is stale (ms) [chosen: 5 ms, five loop periods].
 STALE_AFTER_MS = 5.0
-#: Percentiles reported [issue's definition].
+#: Percentiles reported [chosen: the project's definition of the diagnostics].
 PERCENTILES = (10, 50, 90)
 #: The spiking network's step (µs) [paper], the unit of ``events_per_step``.
 STEP_US = 50

@@ -76,7 +76,7 @@ class HoughParameters:
         on Brian2.
     hough_voltage_decay_steps : float or None
         ``"current"`` reading only: τ of the voltage in steps, None for an integrator (Loihi
-        δv = 0) [chosen: the issue's reading, "a current that decays over the 3 steps into an
+        δv = 0) [chosen: the second reading of the paper's sentence, "a current that decays over the 3 steps into an
         integrating voltage"; a number gives the leaky variant].
     hough_refractory_steps : int
         Silent steps after a Hough spike, counting its own step, 1 [chosen: the shortest Loihi

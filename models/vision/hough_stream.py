@@ -125,9 +125,9 @@ def stream_angles_cpu(chunks, width, height, params=None):
     angle_deg, rate_deg_s : numpy.ndarray
         As :func:`models.vision.hough_cpu.estimate_angles_cpu` (NaN before the first measurement).
     """
-    from models.vision.hough_cpu import CpuHoughEstimator
+    from models.vision.hough_cpu import cpu_estimator
 
-    estimator = CpuHoughEstimator(width, height, params)
+    estimator = cpu_estimator(width, height, params)  # the engine of params.engine (compiled by default)
     period = estimator.params.update_period_us
     feeder = ChunkFeeder(chunks)
     if not feeder.fill():
