@@ -40,7 +40,7 @@ def run(quick=False):
         (folder / "events.txt").write_text(text)
         seconds = _best_time(lambda: read_events(folder / "events.txt"), repeats)
         rows.append({"name": "read ECD text, 30k lines", "value": seconds, "unit": "s", "goal": "<= 0.1",
-                     "note": f"best of {repeats}; issue: well under 1 s"})
+                     "note": f"best of {repeats}; goal: well under 1 s"})
         events = _synthetic(n_binary, seed=1)
         for suffix in (".npz", ".h5"):
             path = folder / f"events{suffix}"

@@ -30,7 +30,7 @@ N_TRIALS = 6
 #: the trials' loops are shared by the workers: with shorter trials the fixed part alone keeps 2
 #: workers from 1.8x (Amdahl), whatever the workers do.
 TRIAL_S = 10.0
-#: The goal of 2 workers over 1 (the issue's).
+#: The goal of 2 workers over 1 (the project's speed goal for sweeps).
 SPEED_UP_GOAL = 1.8
 
 
