@@ -68,7 +68,22 @@ def atomic_write(path, data):
     return path
 
 
-class AtomicFile:
+class CommitOnSuccess:
+    """Context-manager behaviour of a writer with ``commit()`` and ``abort()``: the block's normal end
+    commits, any exception (``KeyboardInterrupt`` included) aborts and is raised on."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, value, traceback):
+        if kind is None:
+            self.commit()
+        else:
+            self.abort()
+        return False
+
+
+class AtomicFile(CommitOnSuccess):
     """A new version of ``path``, written piece by piece into a temporary file beside it.
 
     The temporary file ``.NAME.XXXX<suffix>`` is made in the target's folder when the object is
@@ -164,12 +179,3 @@ class AtomicFile:
             except FileNotFoundError:
                 pass
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, kind, value, traceback):
-        if kind is None:
-            self.commit()
-        else:
-            self.abort()
-        return False

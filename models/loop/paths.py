@@ -329,6 +329,7 @@ class EncoderFeedbackPath:
         self._t[0] = float(drone.time_s) if hasattr(drone, "time_s") else 0.0
         self._reading[0] = float(encoder.read(drone.roll_deg))
         self._count = 1
+        self._window_first = 0  # index of the first reading in the rate's window (set by observe_plant)
 
     def observe_plant(self, t_s, roll_deg):
         """Read the encoder at the plant's sub-step samples of the last millisecond."""
@@ -345,13 +346,15 @@ class EncoderFeedbackPath:
         self._reading[count:count + m] = reading_new
         count += m
         t = self._t[:count]
-        keep = max(2, int(np.searchsorted(t, t[-1] - self.window_s - 1e-9)))
-        if keep > self._KEEP_MAX:  # drop old samples now and then
-            drop = keep - 2
+        first = int(np.searchsorted(t, t[-1] - self.window_s - 1e-9))
+        if max(2, first) > self._KEEP_MAX:  # drop old samples now and then, keeping two before the window
+            drop = max(2, first) - 2
             self._t[:count - drop] = self._t[drop:count]
             self._reading[:count - drop] = self._reading[drop:count]
             count -= drop
+            first -= drop
         self._count = count
+        self._window_first = first
 
     def observe(self, events, t_end_us, seen_deg=None):
         """Nothing to do with events: the encoder path has no camera."""
@@ -363,8 +366,7 @@ class EncoderFeedbackPath:
         reference = float(self.reference.angle_deg(t_s))
         error = wrap_full_float(reference - float(self._reading[count - 1]))
         t = self._t[:count]
-        first = int(np.searchsorted(t, t[-1] - self.window_s - 1e-9))
-        first = min(first, len(t) - 2)
+        first = min(self._window_first, len(t) - 2)
         rate = None
         if len(t) >= 2:
             tw, yw = t[first:], self._reading[first:count]

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from neurodrone_common.atomic import AtomicFile
+from neurodrone_common.atomic import AtomicFile, CommitOnSuccess
 from neurodrone_common.cli import ArgumentParser
 
 from plant.errors import EventFileError
@@ -192,7 +192,7 @@ def write_angles_csv(path, t_us, angle_deg):
         writer.write(t_us, angle_deg)
 
 
-class AnglesCsvWriter:
+class AnglesCsvWriter(CommitOnSuccess):
     """Write ``t_us,angle_deg`` rows block by block into a temporary file; :meth:`commit` renames it.
 
     Used as a context manager: leaving the block by an exception (``Ctrl-C`` included) removes
@@ -222,16 +222,6 @@ class AnglesCsvWriter:
     def abort(self):
         """Drop the temporary file; an older CSV is left as it was."""
         self._target.abort()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, kind, value, traceback):
-        if kind is None:
-            self.commit()
-        else:
-            self.abort()
-        return False
 
 
 def read_angles_csv(path):
