@@ -158,8 +158,8 @@ def test_closed_loop_traces_and_spikes_equal_brian2():
     for name in result_b.TRACE_NAMES:
         np.testing.assert_array_equal(getattr(result_f, name), getattr(result_b, name), err_msg=name)
     assert np.isfinite(result_f.estimate_deg).sum() > 100
-    index_b, step_b = parts_b.vision.snn._memory_spikes()
-    index_f, step_f = parts_f.vision.snn._memory_spikes()
+    index_b, step_b = parts_b.vision.snn.memory_spikes()
+    index_f, step_f = parts_f.vision.snn.memory_spikes()
     assert len(index_b) > 1000
     np.testing.assert_array_equal(step_f, step_b)
     np.testing.assert_array_equal(index_f, index_b)

@@ -92,7 +92,7 @@ class RampNetwork:
         steps = np.arange(max(0, self.current_step - 200), self.current_step)
         return wrap_axial_float(self.angle_at(float(np.mean((steps + 1) * self.dt_us))))
 
-    def _memory_spikes(self):
+    def memory_spikes(self):
         steps = np.arange(self.current_step)
         exact = wrap_axial(self.angle_at((steps + 1) * self.dt_us))
         index = np.rint((exact + 90.0) / 2.0).astype(np.int64) % 90

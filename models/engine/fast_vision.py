@@ -277,7 +277,8 @@ class FastHoughNetwork(SpikingHoughNetwork):
             return self.executor.v[whole.start + int(group.start):whole.start + int(group.stop)].copy()
         return self.executor.v[self.compiled.group_slice(group.name)].copy()
 
-    def _memory_spikes(self):
+    def memory_spikes(self):
+        """(neuron indices, network steps) of the memory layer's spikes kept so far, as the Brian2 network's."""
         return self.executor.spikes_of("memory")
 
     #: Most windows :meth:`smoothed_angle_deg` remembers.

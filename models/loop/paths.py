@@ -267,9 +267,7 @@ class SpikingVisionPath:
         the memory's spikes of the last ``moving_average_samples`` steps."""
         from models.vision.hough_geometry import angle_index_to_deg
 
-        # both the Brian2 network and the compiled one keep (indices, steps) of the memory's
-        # spikes, the last window's at least, behind this method of theirs
-        index, steps = self.snn._memory_spikes()
+        index, steps = self.snn.memory_spikes()
         n = int(self.snn.params.moving_average_samples)
         recent = slice(max(len(index) - n, 0), len(index))
         index, steps = np.asarray(index[recent]), np.asarray(steps[recent])

@@ -2,7 +2,7 @@
 
 :class:`MemoryReadout` turns the memory's spikes into the raw 20 kHz estimate (one axial angle per
 step), its 1 kHz doubled-angle moving average and the closed loop's current values; any engine
-that provides the memory's spikes (``_memory_spikes``) and the step (``current_step``) inherits
+that provides the memory's spikes (``memory_spikes``) and the step (``current_step``) inherits
 them: Brian2's :class:`models.vision.hough_snn.SpikingHoughNetwork` and the compiled
 :class:`models.engine.fast_vision.FastHoughNetwork`.
 
@@ -33,7 +33,7 @@ class MemoryReadout:
 
     A subclass provides ``params`` (:class:`models.vision.hough_parameters.HoughParameters`),
     ``n_angles``, ``dt_us``, ``t0_us``, ``current_step``, ``monitors["memory"]`` (or its own
-    :meth:`_memory_spikes`) and sets ``_output_history`` and ``_dropped_output``.
+    :meth:`memory_spikes`) and sets ``_output_history`` and ``_dropped_output``.
     """
 
     #: Memory spikes the Brian2 monitor holds before :meth:`forget_old_output` drops the older ones
@@ -80,7 +80,8 @@ class MemoryReadout:
                 f"{caller}: {dropped} memory spikes of this run were dropped (bounded run, "
                 f"keep_output_history(False)); call keep_output_history() before the run to read them")
 
-    def _memory_spikes(self):
+    def memory_spikes(self):
+        """(neuron indices, network steps) of the memory layer's spikes kept so far, in time order."""
         monitor = self.monitors["memory"]
         index = monitor.variables["i"].get_value()
         t = monitor.variables["t"].get_value()
@@ -88,7 +89,7 @@ class MemoryReadout:
 
     def latest_angle_deg(self):
         """The memory's newest output as an axial angle (°), or None before any."""
-        index, _ = self._memory_spikes()
+        index, _ = self.memory_spikes()
         if len(index) == 0:
             return None
         return float(geometry.angle_index_to_deg(int(index[-1]), self.n_angles))
@@ -99,7 +100,7 @@ class MemoryReadout:
         Reads the steps computed so far (inside a network operation at step k: steps before k).
         None before the first output.
         """
-        index, steps = self._memory_spikes()
+        index, steps = self.memory_spikes()
         if len(index) == 0:
             return None
         n = self.params.moving_average_samples
@@ -127,7 +128,7 @@ class MemoryReadout:
         """
         self._require_output_history("SpikingHoughNetwork.raw_output")
         n_steps = self.current_step
-        index, steps = self._memory_spikes()
+        index, steps = self.memory_spikes()
         angle = np.full(n_steps, np.nan)
         inside = steps < n_steps
         angle[steps[inside]] = geometry.angle_index_to_deg(index[inside], self.n_angles)
