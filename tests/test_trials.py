@@ -197,7 +197,7 @@ def test_the_warm_up_runs_each_kind_of_closed_loop_trial_once_briefly(monkeypatc
                             window_s=5.0) for s in (100.0, 800.0)]
     snn = closed_loop_spec("tracking", ClosedLoopConfig(path="snn", duration_s=10.0), engine="fast")
     encoder = closed_loop_spec("table1", ClosedLoopConfig(path="encoder", controller="snn_pd", duration_s=10.0))
-    assert trials.warm_up([*cpu, snn, encoder, *_standin_specs(2)]) == 3
+    assert trials.warm_up([*cpu, snn, encoder, *_standin_specs(2)], compile_ahead_on=False) == 3
     assert [c["config"]["path"] for c in calls] == ["cpu", "snn", "encoder"]
     assert all(c["config"]["duration_s"] == trials.WARM_UP_S and c["window_s"] == trials.WARM_UP_S / 2 for c in calls)
     assert calls[0]["config"]["disk"] == cpu[0].params["config"]["disk"]  # the first of its kind, as it is
@@ -218,7 +218,7 @@ def test_a_warm_up_that_fails_is_passed_over(monkeypatch):
 
     monkeypatch.setattr(trials, "_resolve", lambda name: runner)
     specs = [closed_loop_spec("tracking", ClosedLoopConfig(path=path, duration_s=10.0)) for path in ("cpu", "encoder")]
-    assert trials.warm_up(specs) == 1
+    assert trials.warm_up(specs, compile_ahead_on=False) == 1
     assert ran == ["encoder"]
 
 

@@ -455,7 +455,7 @@ def _window_sums(now, n_samples, head, total, ring, table, work, scalars):
     position = head - m
     if position < 0:
         position += n_samples
-    count = 0
+    count = np.int64(0)  # (not a literal: one compiled version of _pairwise_sum)
     values_0 = work[3:3 + n_samples]
     values_1 = work[3 + n_samples:3 + 2 * n_samples]
     for q in range(m):
@@ -469,8 +469,9 @@ def _window_sums(now, n_samples, head, total, ring, table, work, scalars):
             position = 0
     frames = ring[2:5]
     partial = work[3 + 2 * n_samples:]
-    work[0] = 0.0 + _pairwise_sum(values_0, 0, count, frames, partial)  # numpy.sum: 0.0 + the pairwise sum
-    work[1] = 0.0 + _pairwise_sum(values_1, 0, count, frames, partial)
+    first = np.int64(0)
+    work[0] = 0.0 + _pairwise_sum(values_0, first, count, frames, partial)  # numpy.sum: 0.0 + the pairwise sum
+    work[1] = 0.0 + _pairwise_sum(values_1, first, count, frames, partial)
     work[2] = count
     scalars[S_WINDOW_SAMPLES_NOW] = count
 

@@ -29,6 +29,7 @@ import numpy as np
 
 from neurodrone_common.atomic import atomic_write
 from models.errors import ModelError
+from models.loop import compile_ahead
 
 __all__ = [
     "TrialError",
@@ -366,7 +367,7 @@ def _warm_up_key(spec):
     return spec.runner, config.get("path"), config.get("controller")
 
 
-def warm_up(specs):
+def warm_up(specs, compile_ahead_on=True):
     """Run each kind of closed-loop trial among ``specs`` for :data:`WARM_UP_S` in this process.
 
     Every Numba kernel such a trial calls is compiled here once (or loaded from the cache), so
@@ -378,6 +379,11 @@ def warm_up(specs):
     run than :data:`WARM_UP_S`, or a trial that will fail anyway) is passed over: it only saves
     time, and the trial itself runs, and reports its own errors, on a worker as before.
 
+    With ``compile_ahead_on`` (default) and two cores, a helper process compiles each kind's vision
+    and controller kernels into Numba's cache meanwhile (:mod:`models.loop.compile_ahead`): the
+    first warm-up trial compiles the rig's kernels here while the helper compiles the rest, and
+    the next trials, run once the helper is done, load them from the cache.
+
     Returns
     -------
     int
@@ -387,14 +393,22 @@ def warm_up(specs):
     for spec in specs:
         if spec.runner in CLOSED_LOOP_RUNNERS.values():
             kinds.setdefault(_warm_up_key(spec), spec)
+    helper = compile_ahead.start(kinds.values()) if compile_ahead_on else None
     done = 0
-    for spec in kinds.values():
-        config = dict(spec.params["config"], duration_s=WARM_UP_S)
-        try:
-            _resolve(spec.runner)(dict(spec.params, config=config, window_s=WARM_UP_S / 2))
-        except Exception:  # noqa: BLE001  (see the docstring: the trial reports it on its worker)
-            continue
-        done += 1
+    try:
+        for number, spec in enumerate(kinds.values()):
+            if number == 1 and helper is not None:
+                # the first trial compiled the rig's kernels here; the rest are the helper's
+                helper.wait()
+            config = dict(spec.params["config"], duration_s=WARM_UP_S)
+            try:
+                _resolve(spec.runner)(dict(spec.params, config=config, window_s=WARM_UP_S / 2))
+            except Exception:  # noqa: BLE001  (see the docstring: the trial reports it on its worker)
+                continue
+            done += 1
+    finally:
+        if helper is not None:
+            helper.stop()
     return done
 
 

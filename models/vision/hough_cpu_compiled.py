@@ -337,7 +337,7 @@ def _update(x_new, y_new, p_new, t_now, s, x, acc, profile, hist, leaving, sin32
     # the new chunk's histogram (a free slot, all zero), its events counted per pixel first
     tail = (s[S_CHUNK_HEAD] + s[S_CHUNK_COUNT]) % ccap
     n_new = x_new.shape[0]
-    n_touched = 0
+    n_touched = np.int64(0)  # (not a literal: one compiled version of _vote_and_slide and _angle_bins)
     for e in range(n_new):
         pixel = np.int64(y_new[e]) * width + x_new[e]
         if delta[pixel] == 0:
