@@ -34,11 +34,10 @@ def test_the_kernels_are_called_with_the_types_of_the_trial(path, controller):
     it compiled (each is then loaded from the cache, never compiled a second time)."""
     from models.engine import controller_kernel, vision_kernel
     from models.vision import hough_cpu_compiled, input_queue
-    from plant import dualcopter
 
     spec = _spec(path, controller)
     compile_ahead.compile_kernels(spec)
-    kernels = {"plant": dualcopter._step_into}
+    kernels = {}
     if path == "cpu":
         kernels["cpu baseline"] = hough_cpu_compiled._run
     if path == "snn":
@@ -47,7 +46,7 @@ def test_the_kernels_are_called_with_the_types_of_the_trial(path, controller):
     if controller == "snn_pd":
         kernels["spiking PD"] = controller_kernel.advance_controller
     before = {name: _signatures(kernel) for name, kernel in kernels.items()}
-    assert all(len(s) == 1 for s in before.values()), before
+    assert before and all(len(s) == 1 for s in before.values()), before
     from models.loop.trials import _resolve
 
     config = dict(spec.params["config"], duration_s=WARM_UP_S)

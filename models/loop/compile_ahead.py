@@ -49,11 +49,11 @@ def compile_kernels(spec):
     runner builds them (the compiled engines for the ``"fast"`` runner) and each compiled part
     is called once on a tiny input: the spiking vision's feed and step kernels
     (:meth:`models.engine.fast_vision.FastHoughNetwork.warm_up`), the CPU baseline's update
-    (an update without events), the spiking PD's step kernel (one step), and the dual-copter's
-    (one millisecond: the plant's kernel is small, and it takes the rig's share off the process
-    that compiles the camera). Parts without a Numba kernel (Brian2's networks, the NumPy
-    estimator, the CPU PD, the encoder path) are left alone; nothing runs the camera or the loop.
-    Call this only in a process whose state does not matter (the helper).
+    (an update without events), the spiking PD's step kernel (one step). Parts without a Numba
+    kernel (Brian2's networks, the NumPy estimator, the CPU PD, the encoder path) are left alone;
+    nothing runs the camera, the plant or the loop: the warm-up's first trial needs their kernels
+    at its start, before a helper started beside it could have them ready. Call this only in a
+    process whose state does not matter (the helper).
 
     Returns
     -------
@@ -67,7 +67,6 @@ def compile_kernels(spec):
     from models.loop.parts import build_parts
     from models.loop.trials import CLOSED_LOOP_RUNNERS
     from models.vision.hough_cpu_compiled import CompiledCpuHoughEstimator
-    from plant.dualcopter import DualCopter
     from plant.events import EVENT_DTYPE
 
     config = ClosedLoopConfig.from_dict(spec.params["config"])
@@ -82,8 +81,6 @@ def compile_kernels(spec):
     controller = getattr(parts.controller, "controller", None)
     if isinstance(controller, FastPDController):
         controller.advance(1)
-    if isinstance(parts.drone, DualCopter):
-        parts.drone.step_into(0.0, 1e-3, np.zeros(64), 0)  # the plant's kernel, as the loop calls it
     return parts
 
 
