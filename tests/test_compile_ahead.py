@@ -18,6 +18,10 @@ pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux") or compile_
                                 reason="the helper forks, and only where there are two cores")
 
 
+#: Parts built by compile_kernels, kept to the end (Brian2 warns about network objects collected unrun).
+_KEPT = []
+
+
 def _spec(path, controller="pd", engine="fast"):
     config = ClosedLoopConfig(path=path, controller=controller, disk=DiskSpec(speed_deg_s=800.0), duration_s=1.0,
                               seed=2)
@@ -28,33 +32,53 @@ def _signatures(dispatcher):
     return list(dispatcher.signatures)
 
 
-@pytest.mark.parametrize("path, controller", [("cpu", "pd"), ("snn", "pd"), ("encoder", "snn_pd")])
-def test_the_kernels_are_called_with_the_types_of_the_trial(path, controller):
-    """After compile_kernels, a short trial of the same kind adds no signature to any of the kernels
-    it compiled (each is then loaded from the cache, never compiled a second time)."""
-    from models.engine import controller_kernel, vision_kernel
-    from models.vision import hough_cpu_compiled, input_queue
+@pytest.fixture
+def empty_cache(monkeypatch):
+    """As on a fresh machine: no kernel counts as cached, so that start() starts a helper."""
+    monkeypatch.setattr(compile_ahead, "_in_cache", lambda dispatcher: False)
 
+
+@pytest.mark.parametrize("path, controller, names", [
+    ("cpu", "pd", {"_run"}), ("snn", "pd", {"advance_kernel", "queue_events"}),
+    ("encoder", "snn_pd", {"advance_controller"})])
+def test_the_kernels_are_called_with_the_types_of_the_trial(path, controller, names):
+    """compile_kernels compiles (or loads) each kernel of kernels_of, and a short trial of the same
+    kind then adds no signature to any of them (each is loaded from the cache, never compiled a
+    second time); afterwards each is found in Numba's cache."""
     spec = _spec(path, controller)
-    compile_ahead.compile_kernels(spec)
-    kernels = {}
-    if path == "cpu":
-        kernels["cpu baseline"] = hough_cpu_compiled._run
-    if path == "snn":
-        kernels["vision"] = vision_kernel.advance_kernel
-        kernels["input queue"] = input_queue.queue_events
-    if controller == "snn_pd":
-        kernels["spiking PD"] = controller_kernel.advance_controller
+    _KEPT.append(compile_ahead.compile_kernels(spec))
+    kernels = {kernel.py_func.__name__: kernel for kernel in compile_ahead.kernels_of(spec)}
+    assert set(kernels) == names
     before = {name: _signatures(kernel) for name, kernel in kernels.items()}
-    assert before and all(len(s) == 1 for s in before.values()), before
+    assert all(len(s) == 1 for s in before.values()), before
     from models.loop.trials import _resolve
 
     config = dict(spec.params["config"], duration_s=WARM_UP_S)
     _resolve(spec.runner)(dict(spec.params, config=config, window_s=WARM_UP_S / 2))
     assert {name: _signatures(kernel) for name, kernel in kernels.items()} == before
+    assert all(compile_ahead._in_cache(kernel) for kernel in kernels.values())
 
 
-def test_a_helper_that_raises_is_passed_over(monkeypatch):
+def test_no_helper_when_every_kernel_is_cached():
+    """A warm start: the kernels are in the cache (the test above put them there), no helper."""
+    specs = [_spec("cpu"), _spec("snn")]
+    for spec in specs:
+        _KEPT.append(compile_ahead.compile_kernels(spec))
+    assert compile_ahead.start(specs) is None
+
+
+def test_a_kernel_without_a_cache_counts_as_not_cached():
+    from numba import njit
+
+    @njit(cache=False)
+    def plain(x):
+        return x + 1
+
+    plain(1)
+    assert compile_ahead._in_cache(plain) is False
+
+
+def test_a_helper_that_raises_is_passed_over(empty_cache, monkeypatch):
     """The helper's exception ends only the helper: wait() says it failed, the warm-up runs every kind."""
     def fails(spec):
         raise RuntimeError("no compiler")
@@ -73,7 +97,7 @@ def test_a_helper_that_raises_is_passed_over(monkeypatch):
     assert ran == ["cpu", "snn"]
 
 
-def test_a_helper_that_hangs_is_stopped_after_the_wait(monkeypatch):
+def test_a_helper_that_hangs_is_stopped_after_the_wait(empty_cache, monkeypatch):
     monkeypatch.setattr(compile_ahead, "compile_kernels", lambda spec: time.sleep(600))
     helper = compile_ahead.start([_spec("cpu")])
     started = time.perf_counter()
@@ -82,7 +106,7 @@ def test_a_helper_that_hangs_is_stopped_after_the_wait(monkeypatch):
     assert not helper.process.is_alive()
 
 
-def test_the_warm_up_waits_for_the_helper_before_its_second_kind(monkeypatch, tmp_path):
+def test_the_warm_up_waits_for_the_helper_before_its_second_kind(empty_cache, monkeypatch, tmp_path):
     """The first kind's warm-up runs beside the helper; the second starts only once the helper is done."""
     import models.loop.trials as trials
 

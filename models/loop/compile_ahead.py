@@ -25,7 +25,7 @@ import sys
 
 import numpy as np
 
-__all__ = ["WAIT_S", "Helper", "start", "compile_kernels", "usable_cores"]
+__all__ = ["WAIT_S", "Helper", "start", "compile_kernels", "kernels_of", "usable_cores"]
 
 #: Longest wait (s) for the helper once this process needs its kernels [chosen]: 300 s, several
 #: times the longest helper measured (its whole job: about 20 CPU s, 60 s wall on 2 cores shared
@@ -84,6 +84,41 @@ def compile_kernels(spec):
     return parts
 
 
+def kernels_of(spec):
+    """The Numba dispatchers :func:`compile_kernels` compiles for ``spec`` (a list, maybe empty)."""
+    from models.loop.trials import CLOSED_LOOP_RUNNERS
+
+    config = spec.params.get("config", {}) if isinstance(spec.params, dict) else {}
+    fast = spec.runner == CLOSED_LOOP_RUNNERS["fast"]
+    kernels = []
+    if config.get("path") == "snn" and fast:
+        from models.engine.vision_kernel import advance_kernel
+        from models.vision.input_queue import queue_events
+
+        kernels += [advance_kernel, queue_events]
+    if config.get("path") == "cpu":
+        from models.vision.hough_cpu_compiled import _run
+
+        kernels.append(_run)
+    if config.get("controller") == "snn_pd" and fast:
+        from models.engine.controller_kernel import advance_controller
+
+        kernels.append(advance_controller)
+    return kernels
+
+
+def _in_cache(dispatcher):
+    """Whether Numba's cache holds a version of ``dispatcher`` compiled from its present source.
+
+    Read from Numba's cache index (not a public interface: any error counts as "no", and a
+    helper then starts as on an empty cache).
+    """
+    try:
+        return bool(dispatcher._cache._cache_file._load_index())
+    except Exception:  # noqa: BLE001
+        return False
+
+
 def _helper_main(specs):
     """The helper process: :func:`compile_kernels` of each spec in turn; exit code 1 if one failed."""
     failed = 0
@@ -134,11 +169,15 @@ def start(specs):
     Returns
     -------
     Helper or None
-        None where no helper runs: no specs, fewer than two usable cores, no ``fork`` start
+        None where no helper runs: nothing to compile (no specs, or every kernel of
+        :func:`kernels_of` already in Numba's cache: a warm start, where the helper's build of
+        the parts would only take CPU time), fewer than two usable cores, no ``fork`` start
         method, or the fork failed (this process then compiles everything itself, as ever).
     """
     specs = list(specs)
-    if not specs or usable_cores() < 2 or "fork" not in multiprocessing.get_all_start_methods():
+    if usable_cores() < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        return None
+    if all(_in_cache(kernel) for spec in specs for kernel in kernels_of(spec)):
         return None
     try:
         process = multiprocessing.get_context("fork").Process(target=_helper_main, args=(specs,),
