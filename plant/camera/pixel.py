@@ -29,12 +29,9 @@ the image centre (:func:`polar_crossing`, whose segments are cut into pieces by
 (:func:`line_crossing`). Each kernel passes its crossing function and that function's numbers (a
 tuple) to :func:`piece_event`.
 
-Every helper but :func:`polar_event`, :func:`polar_crossing`, :func:`deferred_event` and
-:func:`_next_level` is compiled with ``inline="always"`` (Numba inlines it into the kernel before
-typing); :func:`polar_event`, the largest, is compiled once for both kernels that call it (a cold
-start saves the compile of a second copy; measured, no slower), and the three small ones that
-:func:`piece_event` calls at two to four places each are compiled once instead of typed and lowered
-at every place (about 10 % of the camera's compile; LLVM still inlines them, the same speed). Each takes
+Every helper but :func:`polar_event` is compiled with ``inline="always"`` (Numba inlines it into
+the kernel before typing); :func:`polar_event`, the largest, is compiled once for both kernels
+that call it (a cold start saves the compile of a second copy; measured, no slower). Each takes
 and returns only numbers: Numba counts references to every array passed to a
 function, with an atomic operation per call, which cost more than the model itself (helpers that
 wrote the events into the kernel's buffers made the camera 10-25 % slower). The kernel writes
@@ -79,7 +76,7 @@ def intensity_of_distance(s, ramp_width, dark, bright):
     return bright + (dark - bright) * c
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def deferred_event(intensity, ref, gain_on, gain_off):
     """The deferred event a pixel of intensity ``intensity`` owes, if any.
 
@@ -95,7 +92,7 @@ def deferred_event(intensity, ref, gain_on, gain_off):
     return -1, ref
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _next_level(rising, ref, gain_on, gain_off, intensity1, intensity2):
     """The pixel's next level in the direction of a monotone piece's change from ``intensity1`` to ``intensity2``.
 
@@ -260,7 +257,7 @@ def polar_geometry(t1, t2, psi1, psi2, rho, ramp_width, bright, inverse_span):
 
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def polar_crossing(level, t1, t2, geometry):
     """When the intensity of a monotone piece of a horizon through the centre reaches ``level``.
 
