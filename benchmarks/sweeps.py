@@ -12,6 +12,10 @@ The reference, measured in the same sitting: 2 workers started as before the war
 (spawned workers that import everything and load every kernel themselves, no warm-up). The
 split of each sweep: the sum of its trials' own loop times, divided by the workers, against
 the sweep's wall time; the rest is start-up (imports, warm-up, cluster) and hand-over.
+
+The paper's own sweep, measured the same way (not in ``--quick``): ``python -m models.reproduce --only
+tracking`` (Fig. 5's seven speeds on both paths, and the speeds beyond 1200 °/s until a path loses the
+line) on 1 and then 2 workers, each into a fresh folder in a fresh process, the command's wall time.
 """
 
 import json
@@ -99,6 +103,41 @@ def _measure_in_child(workers, n_trials, trial_s, previous_start=False):
     return wall, json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def tracking_sweep_wall(workers):
+    """Wall time (s) and trial count of ``python -m models.reproduce --only tracking`` on ``workers`` workers.
+
+    A fresh process and a fresh output folder, so every trial runs; the kernels come from the cache
+    (:func:`run` fills it first).
+    """
+    root = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as out:
+        command = [sys.executable, "-m", "models.reproduce", "--only", "tracking", "--workers", str(workers),
+                   "--no-progress", "--out", out]
+        start = time.perf_counter()
+        done = subprocess.run(command, cwd=root, capture_output=True, text=True)
+        wall = time.perf_counter() - start
+        if done.returncode != 0:
+            raise RuntimeError(f"the tracking sweep failed (exit {done.returncode}): {done.stderr.strip()[-500:]}")
+        n_trials = len(list((Path(out) / "trials").rglob("*.json")))  # one result file per trial
+    return wall, n_trials
+
+
+def _tracking_rows():
+    walls, rows = {}, []
+    for workers in (1, 2):
+        load = os.getloadavg()[0]
+        walls[workers], n_trials = tracking_sweep_wall(workers)
+        rows.append({"name": f"tracking sweep (models.reproduce --only tracking), {workers} worker"
+                             f"{'s' if workers > 1 else ''}", "value": walls[workers], "unit": "s wall",
+                     "goal": "", "note": f"{n_trials} trials of 10 s (the speeds past 1200 °/s one step at a time), a fresh "
+                                          f"process and folder; "
+                                          f"{os.cpu_count()} cores, load average {load:.1f}"})
+    rows.append({"name": "tracking sweep: speed-up of 2 workers over 1", "value": walls[1] / walls[2], "unit": "x",
+                 "goal": f">= {SPEED_UP_GOAL:g} on 2 free cores",
+                 "note": "ratio of the two rows above (same sitting), the command's whole wall time"})
+    return rows
+
+
 def run(quick=False):
     """Measure; returns benchmark rows (see :mod:`benchmarks`)."""
     n_trials, trial_s = (2, 0.5) if quick else (N_TRIALS, TRIAL_S)
@@ -131,6 +170,8 @@ def run(quick=False):
                          f"and loops ({loops:.1f} s); the reference start-up gave "
                          f"{rates[2, True] / rates[1, False]:.2f}x, the warm-up and forked workers "
                          f"{rates[2, False] / rates[2, True]:.2f}x its 2-worker rate"})
+    if not quick:
+        rows.extend(_tracking_rows())
     return rows
 
 
