@@ -239,3 +239,36 @@ def test_local_workers_fork_on_linux():
     import models.loop.trials as trials
 
     assert trials.WORKER_START_METHOD == ("fork" if sys.platform.startswith("linux") else "spawn")
+
+
+def test_a_session_keeps_one_cluster_for_several_sweeps(tmp_path):
+    """Two sweeps in one SweepSession run on the same worker process (one cluster started once);
+    two sweeps without a session each start their own, and every result equals the in-process one."""
+    log = tmp_path / "runs.log"
+    specs = _standin_specs(4, log=log)
+    spec_file = tmp_path / "specs.json"
+    spec_file.write_text(json.dumps([s.to_dict() for s in specs]))
+    script = tmp_path / "session.py"
+    script.write_text(textwrap.dedent(f"""
+        import json
+        from models.loop.trials import SweepSession, TrialSpec, run_sweep
+        if __name__ == "__main__":  # Dask's worker processes import this file again
+            specs = [TrialSpec(**d) for d in json.load(open({str(spec_file)!r}))]
+            with SweepSession(workers=1) as session:
+                run_sweep(specs[:2], {str(tmp_path / "a")!r}, progress=False, session=session)
+                assert session.parallel_trials() == 1
+                run_sweep(specs[2:], {str(tmp_path / "a")!r}, progress=False, session=session)
+            run_sweep(specs[:2], {str(tmp_path / "b")!r}, workers=1, progress=False)
+            run_sweep(specs[2:], {str(tmp_path / "b")!r}, workers=1, progress=False)
+    """))
+    done = subprocess.run([sys.executable, str(script)], env=_env(), timeout=300, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    starts = [json.loads(line) for line in log.read_text().splitlines() if '"start"' in line]
+    pids = [entry["pid"] for entry in starts]
+    assert len(pids) == 8
+    assert len(set(pids[:4])) == 1  # the session's two sweeps: one worker process
+    assert pids[4] != pids[6] and pids[4] not in pids[:4]  # without a session: a cluster per sweep
+    reference = run_sweep(specs, tmp_path / "c", workers=0, progress=False)
+    for folder in ("a", "b"):
+        again = run_sweep(specs, tmp_path / folder, workers=0, progress=False)  # all loaded, none run
+        assert [r["summary"] for r in again] == [r["summary"] for r in reference]

@@ -63,7 +63,8 @@ from models.experiments.paper_numbers import PAPER_LATENCY, PAPER_TABLE_I, PAPER
 from models.experiments.report import TABLE1_KEYS, print_tracking, render_report
 from models.experiments.tracking import (BASE_SPEEDS_DEG_S, MAX_SPEED_DEG_S, QUICK, SPEED_STEP_DEG_S, rig_of,
                                          rig_text, run_hand_turns, run_tracking, tracking_findings)
-from models.loop.trials import SweepLockedError, TrialError, folder_lock, result_path, run_sweep, write_json_atomic
+from models.loop.trials import (SweepLockedError, SweepSession, TrialError, folder_lock, result_path, run_sweep,
+                                write_json_atomic)
 
 __all__ = [
     "EXPERIMENTS",
@@ -159,12 +160,18 @@ class Context:
         self.engine = args.engine
         self.progress = not args.no_progress
         self.code_versions = set()
+        # one Dask cluster for every sweep of this command (started by the first sweep that runs a trial)
+        self.session = SweepSession(self.workers, self.scheduler)
 
     def sweep(self, specs, description):
-        results = run_sweep(specs, self.trials_dir, workers=self.workers, scheduler=self.scheduler,
-                            progress=self.progress, description=description)
+        results = run_sweep(specs, self.trials_dir, progress=self.progress, description=description,
+                            session=self.session)
         self.code_versions.update(r.get("code_version", "unknown") for r in results)
         return results
+
+    def parallel_trials(self):
+        """How many trials the sweeps run at once (>= 1)."""
+        return self.session.parallel_trials()
 
     def arrays(self, spec):
         path = result_path(self.trials_dir, spec).with_suffix(".npz")
@@ -248,7 +255,7 @@ def main(argv=None):
         print(f"error: --out: cannot create {ctx.out} ({exc.strerror})", file=sys.stderr)
         return 2
     try:
-        with folder_lock(ctx.out, "python -m models.reproduce"):
+        with folder_lock(ctx.out, "python -m models.reproduce"), ctx.session:
             return _run_experiments(args, ctx, mode, results_path)
     except SweepLockedError as exc:
         print(f"error: --out {exc}", file=sys.stderr)

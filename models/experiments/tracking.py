@@ -90,7 +90,13 @@ def tracking_row(result, ctx=None, spec=None):
 
 
 def run_tracking(ctx):
-    """Fig. 5: RMSE against disk speed, both paths, until each loses the line."""
+    """Fig. 5: RMSE against disk speed, both paths, until each loses the line.
+
+    Past 1200 °/s each path that still tracks gets its next speeds, one step at a time; with more
+    workers than such paths, a round runs several next speeds of a path at once (what a worker would
+    otherwise wait for), and only the speeds up to the path's first loss enter the table: the table
+    is the same as with one speed per round.
+    """
     table = {path: {} for path in PATHS}
     specs_by = {}
     speeds = [int(QUICK["speed_deg_s"])] if ctx.quick else list(BASE_SPEEDS_DEG_S)
@@ -98,20 +104,35 @@ def run_tracking(ctx):
     while pending:
         specs = [_tracking_spec(ctx, path, speed) for path, speed in pending]
         results = ctx.sweep(specs, f"tracking ({len(specs)} trials)")
-        for (path, speed), spec, result in zip(pending, specs, results):
+        lost = set()
+        for (path, speed), spec, result in sorted(zip(pending, specs, results), key=lambda r: r[0][1]):
+            if path in lost:  # a speed run ahead, past the path's first loss beyond the base speeds
+                continue
             table[path][str(speed)] = tracking_row(result, ctx, spec)
             specs_by[(path, speed)] = spec
+            if table[path][str(speed)]["lost_track"] and speed > max(speeds):
+                lost.add(path)
         if ctx.quick:
             break
-        pending = []
-        for path in PATHS:
-            top = max(int(s) for s in table[path])
-            if not table[path][str(top)]["lost_track"] and top + SPEED_STEP_DEG_S <= MAX_SPEED_DEG_S:
-                pending.append((path, top + SPEED_STEP_DEG_S))
+        pending = _next_speeds(table, ctx.parallel_trials())
     findings = tracking_findings(table)
     _figure_tracking_rmse(ctx, table)
     _figure_tracking_traces(ctx, table, specs_by)
     return {**table, "findings": findings, "rig": rig_of(next(iter(specs_by.values())))}
+
+
+def _next_speeds(table, parallel):
+    """The next round's (path, speed) trials: each still-tracking path's next speeds, ``parallel`` in all."""
+    going = []
+    for path in PATHS:
+        top = max(int(s) for s in table[path])
+        if not table[path][str(top)]["lost_track"]:
+            going.append((path, top))
+    if not going:
+        return []
+    per_path = max(1, -(-int(parallel) // len(going)))  # ceil: fill the workers
+    return [(path, top + k * SPEED_STEP_DEG_S) for path, top in going for k in range(1, per_path + 1)
+            if top + k * SPEED_STEP_DEG_S <= MAX_SPEED_DEG_S]
 
 
 def rig_of(spec):

@@ -10,6 +10,8 @@ started again runs only the trials whose JSON is missing (:func:`run_sweep`).
 Trials run on Dask (``dask.distributed``): a :class:`~dask.distributed.LocalCluster` of worker
 processes by default (one thread each; ``workers`` of them), or an existing cluster given by its
 scheduler address. ``workers=0`` runs the trials one after another in this process, without Dask.
+A command that runs several sweeps keeps one cluster for all of them in a :class:`SweepSession`
+(started at its first sweep that has trials to run, closed when the session ends).
 A tqdm bar counts the simulated seconds of the finished trials, and shows trials done / total.
 
 The default runner, :func:`closed_loop_trial`, runs :func:`models.loop.closed_loop.run_closed_loop` and
@@ -43,6 +45,7 @@ __all__ = [
     "execute_trial",
     "code_version",
     "run_sweep",
+    "SweepSession",
     "warm_up",
     "closed_loop_trial",
     "closed_loop_spec",
@@ -74,7 +77,9 @@ def folder_lock(folder, what="a sweep"):
     """Hold ``<folder>/.lock`` (an exclusive :func:`fcntl.flock`) while the block runs.
 
     The lock goes with the process: a process that is killed releases it, so a crashed run never
-    blocks the next one. The file holds the holder's pid, for the message.
+    blocks the next one. The file holds the holder's pid, for the message. The block's end unlocks
+    explicitly before closing: processes forked inside the block (a session's Dask workers) share
+    the lock's open file, and closing this process's copy alone would leave the folder locked.
 
     Raises
     ------
@@ -95,13 +100,16 @@ def folder_lock(folder, what="a sweep"):
             holder = handle.read().strip() or "unknown"
             raise SweepLockedError(f"{folder}: in use by another run (pid {holder}, lock {path}); wait for it to "
                                    f"finish or choose another folder for {what}") from None
-        handle.seek(0)
-        handle.truncate()
-        handle.write(str(os.getpid()))
-        handle.flush()
-        yield path
+        try:
+            handle.seek(0)
+            handle.truncate()
+            handle.write(str(os.getpid()))
+            handle.flush()
+            yield path
+        finally:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_UN)  # for every process that shares the open file
     finally:
-        handle.close()  # releases the lock
+        handle.close()
 
 
 @dataclass(frozen=True)
@@ -247,7 +255,7 @@ def execute_trial(spec_dict, out_dir):
     return result
 
 
-def run_sweep(specs, out_dir, *, workers=None, scheduler=None, progress=True, description="trials"):
+def run_sweep(specs, out_dir, *, workers=None, scheduler=None, progress=True, description="trials", session=None):
     """Run the trials whose results are missing; return every trial's result, in ``specs`` order.
 
     Parameters
@@ -265,6 +273,9 @@ def run_sweep(specs, out_dir, *, workers=None, scheduler=None, progress=True, de
         Show a tqdm bar (simulated seconds; trials done / total).
     description : str
         Text before the bar.
+    session : SweepSession, optional
+        Run on this session's cluster (kept open for the next sweeps); ``workers`` and
+        ``scheduler`` are then the session's.
 
     Returns
     -------
@@ -272,6 +283,8 @@ def run_sweep(specs, out_dir, *, workers=None, scheduler=None, progress=True, de
         The results (see :func:`execute_trial`).
     """
     specs = list(specs)
+    if session is not None:
+        workers, scheduler = session.workers, session.scheduler
     if workers is not None and int(workers) < 0:
         raise TrialError(f"run_sweep.workers: must be >= 0 (got {workers})")
     out_dir = str(out_dir)
@@ -313,8 +326,12 @@ def run_sweep(specs, out_dir, *, workers=None, scheduler=None, progress=True, de
                 if missing and scheduler is None and workers == 0:
                     for spec in missing:
                         finished(execute_trial(spec.to_dict(), out_dir))
-                elif missing:
-                    _run_on_dask(missing, out_dir, workers, scheduler, finished)
+                elif missing and session is not None:
+                    _run_on_client(session.client(missing), missing, out_dir, finished)
+                elif missing:  # a session of its own, with no more workers than trials
+                    own_workers = int(workers) if workers else min(len(missing), os.cpu_count() or 1)
+                    with SweepSession(own_workers, scheduler) as own:
+                        _run_on_client(own.client(missing), missing, out_dir, finished)
     finally:
         if bar is not None:
             bar.close()
@@ -398,59 +415,101 @@ def warm_up(specs):
     return done
 
 
-def _run_on_dask(missing, out_dir, workers, scheduler, finished):
-    import dask
-    from dask.distributed import Client, LocalCluster
+class SweepSession:
+    """One Dask cluster (or one client of an existing scheduler) for the sweeps of one command.
 
-    if scheduler is not None:
-        _run_on_client(Client(scheduler), missing, out_dir, finished)
-        return
-    n_workers = int(workers) if workers else min(len(missing), os.cpu_count() or 1)
-    warm_up(missing)  # before the workers start: they fork from here with the kernels in memory
-    # (the setting stays for the cluster's life: a worker restarted after a crash forks too)
-    with dask.config.set({"distributed.worker.multiprocessing-method": WORKER_START_METHOD}):
-        # dashboard on a free port (":0"): several sweeps on one machine do not collide on 8787
-        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                               dashboard_address=":0", silence_logs=40)
+    The local cluster starts at the first sweep that has trials to run, after :func:`warm_up` of
+    that sweep's trials (its workers fork from this process with those kernels in memory), and
+    stays until :meth:`close` (or the end of a ``with`` block): the next sweeps pay neither the
+    cluster's start nor a warm-up (0.5-2 s each on 2 cores). A session never started costs nothing.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Worker processes of the local cluster; default one per core.
+    scheduler : str, optional
+        Address of an existing Dask scheduler; ``workers`` is then ignored.
+    """
+
+    def __init__(self, workers=None, scheduler=None):
+        if workers is not None and int(workers) < 0:
+            raise TrialError(f"SweepSession.workers: must be >= 0 (got {workers})")
+        self.workers, self.scheduler = workers, scheduler
+        self._cluster = self._client = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def client(self, missing):
+        """The session's client, starting the cluster (after warming up ``missing``) at the first call."""
+        if self._client is not None:
+            return self._client
+        import dask
+        from dask.distributed import Client, LocalCluster
+
+        if self.scheduler is not None:
+            self._client = Client(self.scheduler)
+        else:
+            n_workers = int(self.workers) if self.workers else (os.cpu_count() or 1)
+            warm_up(missing)  # before the workers start: they fork from here with the kernels in memory
+            # (the setting stays for the cluster's life: a worker restarted after a crash forks too)
+            with dask.config.set({"distributed.worker.multiprocessing-method": WORKER_START_METHOD}):
+                # dashboard on a free port (":0"): several sweeps on one machine do not collide on 8787
+                self._cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                                             dashboard_address=":0", silence_logs=40)
+            self._client = Client(self._cluster)
+        self._client.register_plugin(_ImportBrianOnWorkers(), name="neurodrone-import-brian")
+        return self._client
+
+    def parallel_trials(self):
+        """How many trials run at once: the workers of the running cluster, else of the settings (>= 1)."""
+        if self._client is not None:
+            return max(1, len(self._client.scheduler_info().get("workers", {})))
+        if self.scheduler is None and self.workers == 0:
+            return 1
+        return int(self.workers) if self.workers else (os.cpu_count() or 1)
+
+    def close(self):
+        """Close the client and the local cluster (if any); the session can start again afterwards."""
+        client, cluster, self._client, self._cluster = self._client, self._cluster, None, None
         try:
-            _run_on_client(Client(cluster), missing, out_dir, finished)
+            if client is not None:
+                client.close()
         finally:
-            cluster.close()
+            if cluster is not None:
+                cluster.close()
 
 
 def _run_on_client(client, missing, out_dir, finished):
-    from dask.distributed import as_completed
+    from dask.distributed import KilledWorker, as_completed
 
-    try:
-        client.register_plugin(_ImportBrianOnWorkers(), name="neurodrone-import-brian")
-        from dask.distributed import KilledWorker
+    spec_of = {}
+    submissions = {}
 
-        spec_of = {}
-        submissions = {}
+    def submit(spec):
+        submissions[spec.key] = submissions.get(spec.key, 0) + 1
+        attempt = submissions[spec.key]
+        future = client.submit(execute_trial, spec.to_dict(), out_dir, pure=False,
+                               key=f"trial-{spec.key}" if attempt == 1 else f"trial-{spec.key}-{attempt}")
+        spec_of[future.key] = spec
+        return future
 
-        def submit(spec):
-            submissions[spec.key] = submissions.get(spec.key, 0) + 1
-            attempt = submissions[spec.key]
-            future = client.submit(execute_trial, spec.to_dict(), out_dir, pure=False,
-                                   key=f"trial-{spec.key}" if attempt == 1 else f"trial-{spec.key}-{attempt}")
-            spec_of[future.key] = spec
-            return future
-
-        pending = as_completed([submit(spec) for spec in missing])
-        for future in pending:
-            try:
-                result = future.result()
-            except KilledWorker as error:
-                # the trial's worker process died under it (killed, out of memory, crashed)
-                spec = spec_of[future.key]
-                if submissions[spec.key] >= TRIAL_SUBMISSIONS:
-                    raise TrialError(f"trial {spec.label or spec.key} ({spec.experiment}/{spec.key}): its worker "
-                                     f"process died under it in {submissions[spec.key]} submissions ({error})") from None
-                pending.add(submit(spec))
-                continue
-            finished(result)
-    finally:
-        client.close()
+    pending = as_completed([submit(spec) for spec in missing])
+    for future in pending:
+        try:
+            result = future.result()
+        except KilledWorker as error:
+            # the trial's worker process died under it (killed, out of memory, crashed)
+            spec = spec_of[future.key]
+            if submissions[spec.key] >= TRIAL_SUBMISSIONS:
+                raise TrialError(f"trial {spec.label or spec.key} ({spec.experiment}/{spec.key}): its worker "
+                                 f"process died under it in {submissions[spec.key]} submissions ({error})") from None
+            pending.add(submit(spec))
+            continue
+        finished(result)
 
 
 # ---------------------------------------------------------------------------------------------
