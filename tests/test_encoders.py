@@ -61,3 +61,34 @@ def test_sampling_at_20_khz_and_refusal_above():
             enc.sample(disk, 0.0, 0.01, rate_hz=bad)
     with pytest.raises(ParameterError, match="trajectory"):
         enc.sample(42, 0.0, 0.01)
+
+
+def _numpy_reading(encoder, angle_deg):
+    """The formula of plant.encoders in NumPy, as the encoder computed it before it was compiled."""
+    a = np.asarray(angle_deg, dtype=float)
+    theta = np.radians(a)
+    e = (encoder.offset_deg + encoder.eccentricity_deg * np.sin(theta + encoder._phase1)
+         + encoder.ovality_deg * np.sin(2.0 * theta + encoder._phase2))
+    q = encoder.resolution_deg
+    return e, np.round((a + e) / q) * q
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_compiled_reading_is_the_numpy_formula_bit_for_bit(seed):
+    """The compiled formula (reading_deg, used by Encoder.read and by kernels) gives NumPy's values
+    exactly: the smooth error and the reading, for arrays of any shape and for scalars."""
+    from plant.encoders import reading_deg
+
+    rng = np.random.default_rng(seed)
+    encoder = Encoder(seed)
+    angles = np.concatenate([SWEEP, rng.normal(size=200_000) * 3000.0, [0.0, -0.0, 0.05, -0.05, 179.95]])
+    e, reading = _numpy_reading(encoder, angles)
+    np.testing.assert_array_equal(encoder.error_deg(angles), e)
+    np.testing.assert_array_equal(encoder.read(angles), reading)
+    grid = angles[:600].reshape(20, 30)[:, ::2]  # not contiguous, 2-d
+    np.testing.assert_array_equal(encoder.read(grid), _numpy_reading(encoder, grid)[1])
+    for angle in (12.34, -725.0, 0.0):
+        value = encoder.read(angle)
+        assert type(value) is float and value == float(_numpy_reading(encoder, angle)[1])
+        assert reading_deg(angle, encoder.terms) == value
+        assert encoder.error_deg(angle) == float(_numpy_reading(encoder, angle)[0])

@@ -131,6 +131,8 @@ class SetPoints:
 
     def rate_deg_s(self, t_s):
         """Rate of the set point, deg/s: zero."""
+        if isinstance(t_s, float):
+            return 0.0
         return 0.0 if np.ndim(t_s) == 0 else np.zeros(np.shape(t_s))
 
 

@@ -37,8 +37,8 @@ every layer, in open and in closed loop). The shortcuts change no spike:
   last step of a call, so that ``v`` between calls is that of the step computed; other groups
   (:data:`MODE_SCAN`) are tested and decayed step by step as Brian2 does;
 - the 200-sample moving average of the memory's angle is computed from the NumPy sums (the
-  same pairwise additions, :func:`_pairwise_sum`) of a table of the doubled angles' sines and
-  cosines over the window, kept by the kernel, bit for bit the value of
+  same pairwise additions, :func:`models.engine.pairwise_sum.pairwise_sum`) of a table of the
+  doubled angles' sines and cosines over the window, kept by the kernel, bit for bit the value of
   :func:`models.vision.hough_geometry.doubled_angle_mean` on the window.
 
 The cost per step is one vectorised pass over the compartments (the fused threshold test and
@@ -48,10 +48,9 @@ millisecond (20 steps) and the window's sums; its tables and most of its state a
 arrays (:meth:`models.engine.vision_executor.NetworkExecutor._pack`), so that the call passes few arguments.
 """
 
-import numpy as np
-
 from numba import njit
 
+from models.engine.pairwise_sum import PAIRWISE_DEPTH, numpy_sum, pairwise_sum
 from models.engine.vision_description import KIND_LIF
 
 __all__ = ["advance_kernel", "numpy_sum", "MODE_SCAN", "MODE_FUSED"]
@@ -93,97 +92,6 @@ P_COLUMNS = 5
  S_VIEWS_AT, S_LIST_COUNT_AT, S_LISTS_AT, S_RING_AT, S_RING_LENGTH, S_GROUPS_F_AT, S_WEIGHTS_AT,
  S_TABLE_AT, S_TABLE_LENGTH, S_WORK_AT, S_WORK_LENGTH, S_VIEW_SIZES, S_WATCH_GROUP, S_WATCH_ACTIVE_STEPS,
  S_WATCH_LAST_STEP, S_HEADER) = range(30)
-
-#: NumPy's block of its pairwise summation (``PW_BLOCKSIZE``).
-_PAIRWISE_BLOCK = 128
-#: Depth of the explicit stack of :func:`_pairwise_sum` (halving 2^63 elements down to one block).
-PAIRWISE_DEPTH = 64
-
-
-@njit(cache=True, nogil=True)
-def _pairwise_block(a, lo, n):
-    """NumPy's pairwise sum of ``a[lo : lo + n]`` for ``n <= 128``: one pass, 8 accumulators."""
-    if n < 8:
-        res = -0.0
-        for i in range(lo, lo + n):
-            res += a[i]
-        return res
-    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
-    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
-    i = 8
-    stop = n - (n % 8)
-    while i < stop:
-        r0 += a[lo + i]
-        r1 += a[lo + i + 1]
-        r2 += a[lo + i + 2]
-        r3 += a[lo + i + 3]
-        r4 += a[lo + i + 4]
-        r5 += a[lo + i + 5]
-        r6 += a[lo + i + 6]
-        r7 += a[lo + i + 7]
-        i += 8
-    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while i < n:
-        res += a[lo + i]
-        i += 1
-    return res
-
-
-@njit(cache=True, nogil=True)
-def _pairwise_sum(a, lo, n, frames, partial):
-    """NumPy's pairwise summation of ``a[lo : lo + n]`` (``DOUBLE_pairwise_sum``), bit for bit.
-
-    The same additions in the same order: blocks of up to 128 (:func:`_pairwise_block`), a longer
-    range split into halves at a multiple of 8, ``sum(left) + sum(right)``. The recursion runs on
-    an explicit stack (``frames``: int64 (3, 64), ``partial``: float64 (64,)), because a cached
-    recursive Numba function can crash when it is loaded from the cache.
-    """
-    if n <= _PAIRWISE_BLOCK:
-        return _pairwise_block(a, lo, n)
-    # frames[:, d] = (start, length, state) of the range at depth d; state 0: not split yet,
-    # 1: its left half is being summed, 2: its right half (partial[d] holds the left's sum)
-    top = 0
-    frames[0, 0] = lo
-    frames[1, 0] = n
-    frames[2, 0] = 0
-    while True:
-        f_lo = frames[0, top]
-        f_n = frames[1, top]
-        if f_n > _PAIRWISE_BLOCK:
-            half = f_n // 2
-            half -= half % 8
-            frames[2, top] = 1
-            top += 1
-            frames[0, top] = f_lo
-            frames[1, top] = half
-            frames[2, top] = 0
-            continue
-        value = _pairwise_block(a, f_lo, f_n)
-        top -= 1
-        while top >= 0 and frames[2, top] == 2:  # both halves done: add them, go up
-            value = partial[top] + value
-            top -= 1
-        if top < 0:
-            return value
-        # the left half of frames[:, top] is done: keep it, sum the right half
-        partial[top] = value
-        frames[2, top] = 2
-        p_lo = frames[0, top]
-        p_n = frames[1, top]
-        half = p_n // 2
-        half -= half % 8
-        top += 1
-        frames[0, top] = p_lo + half
-        frames[1, top] = p_n - half
-        frames[2, top] = 0
-
-
-def numpy_sum(values):
-    """``numpy.sum`` of a 1-d float64 array as the kernel computes it (:func:`_pairwise_sum`): for tests."""
-    values = np.ascontiguousarray(values, dtype=np.float64)
-    frames = np.zeros((3, PAIRWISE_DEPTH), dtype=np.int64)
-    return 0.0 + _pairwise_sum(values, 0, len(values), frames, np.zeros(PAIRWISE_DEPTH))
-
 
 @njit(cache=True, nogil=True)
 def _sort_ascending(a, lo, n):
@@ -469,8 +377,8 @@ def _window_sums(now, n_samples, head, total, ring, table, work, scalars):
             position = 0
     frames = ring[2:5]
     partial = work[3 + 2 * n_samples:]
-    work[0] = 0.0 + _pairwise_sum(values_0, 0, count, frames, partial)  # numpy.sum: 0.0 + the pairwise sum
-    work[1] = 0.0 + _pairwise_sum(values_1, 0, count, frames, partial)
+    work[0] = 0.0 + pairwise_sum(values_0, 0, count, frames, partial)  # numpy.sum: 0.0 + the pairwise sum
+    work[1] = 0.0 + pairwise_sum(values_1, 0, count, frames, partial)
     work[2] = count
     scalars[S_WINDOW_SAMPLES_NOW] = count
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from models.loop.config import (ENCODER_RATE_WINDOW_S, LOOP_PERIOD_US, SNN_RATE_SPAN_MS, SNN_RATES,
                                 ClosedLoopConfigError)
+from models.loop.encoder_window import FULL, RATE, observe_window
 from models.loop.rate_readings import AxialUnwrapper, FiniteDifference, KalmanRate, WindowSlope
 from plant.angles import wrap_axial_float, wrap_full_float
 
@@ -309,50 +310,57 @@ class EncoderFeedbackPath:
     The encoder is read at every plant sub-step (20 kHz, the AMT22's SPI limit); the error's rate
     is minus the least-squares slope of the readings over the last :data:`ENCODER_RATE_WINDOW_S`
     (plus the reference's own rate, zero for a set point), as in
-    :func:`models.control.controller_cpu.run_pd_loop`, which measures through this path.
+    :func:`models.control.controller_cpu.run_pd_loop`, which measures through this path. The
+    readings, their window and its slope are kept by one compiled call per period
+    (:func:`models.loop.encoder_window.observe_window`, which reads the project's
+    :class:`plant.encoders.Encoder` itself; another encoder is read here, by its ``read``).
     """
 
-    #: Samples kept before old ones are dropped (the 10 ms window at 20 kHz is 200) [chosen]:
-    #: 1024, as the lists this path kept before; dropping keeps the two samples before the window.
-    _KEEP_MAX = 2 * 512
+    #: Samples the buffer holds at first [chosen]: 4096, twenty times the 10 ms window at 20 kHz,
+    #: so that the samples before the window are dropped once every 200 periods; it grows for a
+    #: longer window.
+    _CAPACITY = 4096
 
     def __init__(self, drone, encoder, reference, window_s=None):
+        from plant.encoders import Encoder
+
         self.drone = drone
         self.encoder = encoder
         self.reference = reference
         self.window_s = ENCODER_RATE_WINDOW_S if window_s is None else float(window_s)
-        # the readings and their times, in preallocated arrays (the first self._count are in use)
-        self._t = np.empty(4 * self._KEEP_MAX)
-        self._reading = np.empty(4 * self._KEEP_MAX)
+        self._angle_deg = reference.angle_deg
+        self._rate_deg_s = getattr(reference, "rate_deg_s", None)
+        # the project's encoder is read inside the kernel, with its terms; any other by its read()
+        self._terms = encoder.terms if type(encoder) is Encoder else np.zeros(0)
+        self._read_in_kernel = type(encoder) is Encoder
+        # the readings and their times; self._state: (count in use, first index of the window)
+        self._t = np.empty(self._CAPACITY)
+        self._reading = np.empty(self._CAPACITY)
         self._t[0] = float(drone.time_s) if hasattr(drone, "time_s") else 0.0
-        self._reading[0] = float(encoder.read(drone.roll_deg))
-        self._count = 1
-        self._window_first = 0  # index of the first reading in the rate's window (set by observe_plant)
+        self._reading[0] = self._latest = float(encoder.read(drone.roll_deg))
+        self._state = np.array([1, 0], dtype=np.int64)
+        self._slope = None  # the window's slope (°/s), None before two readings
 
     def observe_plant(self, t_s, roll_deg):
         """Read the encoder at the plant's sub-step samples of the last millisecond."""
-        t_new = np.atleast_1d(np.asarray(t_s, dtype=float))
-        reading_new = np.atleast_1d(np.asarray(self.encoder.read(np.asarray(roll_deg, dtype=float)), dtype=float))
-        count, m = self._count, len(t_new)
-        if len(reading_new) != m:
-            raise ClosedLoopConfigError(f"EncoderFeedbackPath.observe_plant: {len(reading_new)} readings for {m} times")
-        if count + m > len(self._t):
-            size = 2 * (count + m)
-            self._t = np.concatenate([self._t[:count], np.empty(size - count)])
-            self._reading = np.concatenate([self._reading[:count], np.empty(size - count)])
-        self._t[count:count + m] = t_new
-        self._reading[count:count + m] = reading_new
-        count += m
-        t = self._t[:count]
-        first = int(np.searchsorted(t, t[-1] - self.window_s - 1e-9))
-        if max(2, first) > self._KEEP_MAX:  # drop old samples now and then, keeping two before the window
-            drop = max(2, first) - 2
-            self._t[:count - drop] = self._t[drop:count]
-            self._reading[:count - drop] = self._reading[drop:count]
-            count -= drop
-            first -= drop
-        self._count = count
-        self._window_first = first
+        t_new = _samples(t_s)
+        if self._read_in_kernel:
+            values = _samples(roll_deg)
+        else:
+            values = _samples(self.encoder.read(np.asarray(roll_deg, dtype=float)))
+        if len(values) != len(t_new):
+            raise ClosedLoopConfigError(f"EncoderFeedbackPath.observe_plant: {len(values)} readings for "
+                                        f"{len(t_new)} times")
+        while True:
+            status, latest, slope = observe_window(t_new, values, self._read_in_kernel, self._terms, self.window_s,
+                                                   self._t, self._reading, self._state)
+            if status != FULL:
+                break
+            size = 2 * (int(self._state[0]) + len(t_new))
+            self._t = np.concatenate([self._t, np.empty(size - len(self._t))])
+            self._reading = np.concatenate([self._reading, np.empty(size - len(self._reading))])
+        self._latest = latest
+        self._slope = slope if status == RATE else None
 
     def observe(self, events, t_end_us, seen_deg=None):
         """Nothing to do with events: the encoder path has no camera."""
@@ -360,26 +368,23 @@ class EncoderFeedbackPath:
     def read(self, t_us):
         """(reference - drone encoder, its rate) at ``t_us``: (°, °/s)."""
         t_s = t_us * 1e-6
-        count = self._count
-        reference = float(self.reference.angle_deg(t_s))
-        error = wrap_full_float(reference - float(self._reading[count - 1]))
-        t = self._t[:count]
-        first = min(self._window_first, len(t) - 2)
-        rate = None
-        if len(t) >= 2:
-            tw, yw = t[first:], self._reading[first:count]
-            n = len(tw)
-            # np.add.reduce(x) / n is what x.mean() computes, without its dispatch per call
-            tc = tw - np.add.reduce(tw) / n
-            slope = float(np.dot(tc, yw - np.add.reduce(yw) / n) / np.dot(tc, tc))
-            reference_rate = float(self.reference.rate_deg_s(t_s)) if hasattr(self.reference, "rate_deg_s") else 0.0
-            rate = reference_rate - slope
-        return (error, rate)
+        error = wrap_full_float(float(self._angle_deg(t_s)) - self._latest)
+        if self._slope is None:
+            return (error, None)
+        reference_rate = 0.0 if self._rate_deg_s is None else float(self._rate_deg_s(t_s))
+        return (error, reference_rate - self._slope)
 
     def latencies(self):
         """The encoder path has no vision."""
         return {"event_to_vision_ms": 0.0, "vision_processing_ms": 0.0,
                 "vision_update_rate_hz": 1e6 / LOOP_PERIOD_US, "events_delivered": 0}
+
+
+def _samples(values):
+    """``values`` as a 1-d float64 array (itself where it is one)."""
+    if type(values) is np.ndarray and values.dtype == np.float64 and values.ndim == 1:
+        return values
+    return np.atleast_1d(np.asarray(values, dtype=float)).reshape(-1)
 
 
 class PdControllerAdapter:
