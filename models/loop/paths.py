@@ -19,7 +19,8 @@ import numpy as np
 from models.loop.config import (ENCODER_RATE_WINDOW_S, LOOP_PERIOD_US, SNN_RATE_SPAN_MS, SNN_RATES,
                                 ClosedLoopConfigError)
 from models.loop.encoder_window import FULL, RATE, observe_window
-from models.loop.rate_readings import AxialUnwrapper, FiniteDifference, KalmanRate, WindowSlope
+from models.loop import rate_readings
+from models.loop.rate_readings import AxialUnwrapper, FiniteDifference
 from plant.angles import wrap_axial_float, wrap_full_float
 
 __all__ = ["CpuVisionPath", "SpikingVisionPath", "EncoderFeedbackPath", "PdControllerAdapter", "SpikingPdAdapter"]
@@ -165,8 +166,8 @@ class SpikingVisionPath:
         self.unwrap = bool(unwrap)
         self.gyro = gyro
         self._unwrapper = AxialUnwrapper()
-        self._difference = FiniteDifference(self.rate_span) if rate_reading.startswith("difference_") else None
-        self._kalman = KalmanRate.like_cpu_path() if rate_reading == "kalman" else None
+        self._rate_source = rate_readings.rate_reading(rate_reading, self.rate_span, raw_window=self._raw_window,
+                                                       gyro=gyro)
         self.record_spikes = bool(record_spikes)
         keep_output_history = getattr(snn, "keep_output_history", None)
         if keep_output_history is not None:
@@ -245,20 +246,12 @@ class SpikingVisionPath:
             return (None, None)
         angle = wrap_axial_float(float(angle))
         unwrapped = self._unwrapper.unwrap(angle)
-        if self._difference is not None:
-            rate = self._difference.rate(t_us, unwrapped)
-        elif self._kalman is not None:
-            rate = self._kalman.rate(t_us, angle)
-        elif self.rate_reading == "gyro":
-            rate = -float(self.gyro.rate_deg_s)  # the error's rate with the disk's taken as zero
-        else:  # "window_slope"
-            t_raw_us, raw_deg = self._raw_window()
-            rate = WindowSlope.rate(t_raw_us, raw_deg, angle)
+        rate = self._rate_source.from_estimate(t_us, angle, unwrapped)
         return (unwrapped if self.unwrap else angle, rate)
 
     def on_network(self, snn):
         """A path with this one's settings on another network (the compiled engine's)."""
-        by_span = self._difference is not None  # (any span, not only those of SNN_RATES)
+        by_span = isinstance(self._rate_source, FiniteDifference)  # (any span, not only those of SNN_RATES)
         return SpikingVisionPath(snn, rate_span_ms=self.rate_span, record_spikes=self.record_spikes,
                                  rate_reading=None if by_span else self.rate_reading, unwrap=self.unwrap,
                                  gyro=self.gyro)

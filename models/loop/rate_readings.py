@@ -4,15 +4,16 @@ The paper's chip path gives the host an angle only: the memory layer's spiking i
 mapped linearly to θ ∈ (-90°, 90°), averaged over 200 samples of the 20 kHz output to 1 kHz,
 and fed to a PD on the host ("SNN Input/Output Encoding/Decoding", "Loihi vision"). How the PD's
 θ̇ was obtained is not stated. :data:`models.loop.config.SNN_RATES` lists the readings the twin
-offers; each is a small object with ``rate(t_us, ...) -> °/s or None``:
+offers; each is a small object with one method, ``from_estimate(t_us, axial_deg, unwrapped_deg)
+-> °/s or None``, called once per tick with the smoothed estimate (axial and made continuous);
+:func:`rate_reading` builds the one a configuration names, once per run:
 
 * :class:`FiniteDifference`: the change of the (unwrapped) smoothed estimate over a span;
 * :class:`WindowSlope`: the least-squares slope of the raw 20 kHz estimates inside the moving
   average's window;
 * :class:`KalmanRate`: a constant-velocity Kalman filter on the 1 kHz estimate, as the CPU path
   filters its Hough measurements;
-* the drone's own gyro (the flight controller's IMU): read in
-  :class:`models.loop.paths.SpikingVisionPath`, no class needed.
+* :class:`GyroRate`: the drone's own gyro (the flight controller's IMU).
 
 :class:`AxialUnwrapper` keeps an axial estimate continuous across ±90° from the previous one.
 """
@@ -25,7 +26,8 @@ import numpy as np
 from models.errors import ModelError
 from plant.angles import wrap_axial, wrap_axial_float
 
-__all__ = ["RateReadingError", "AxialUnwrapper", "FiniteDifference", "WindowSlope", "KalmanRate"]
+__all__ = ["RateReadingError", "AxialUnwrapper", "FiniteDifference", "WindowSlope", "KalmanRate", "GyroRate",
+           "rate_reading"]
 
 
 class RateReadingError(ModelError, ValueError):
@@ -76,13 +78,31 @@ class FiniteDifference:
             return None
         return (float(unwrapped_deg) - angle_old) / ((t_us - t_old) * 1e-6)
 
+    def from_estimate(self, t_us, axial_deg, unwrapped_deg):
+        """The reading's one method: :meth:`rate` of the continuous estimate."""
+        return self.rate(t_us, unwrapped_deg)
+
 
 class WindowSlope:
     """Rate as the least-squares slope of raw axial samples inside a window (°/s).
 
     The samples are taken onto the branch nearest to ``centre_deg`` (the window's mean, which
     the moving average gives) before the fit, so a window that crosses ±90° is one line.
+
+    Parameters
+    ----------
+    raw_window : callable, optional
+        ``raw_window() -> (t_us, angles_deg)``: the raw estimates the moving average holds now
+        (ready times, µs; axial angles, °); needed by :meth:`from_estimate` only.
     """
+
+    def __init__(self, raw_window=None):
+        self.raw_window = raw_window
+
+    def from_estimate(self, t_us, axial_deg, unwrapped_deg):
+        """The reading's one method: :meth:`rate` of the raw window about the axial estimate."""
+        t_raw_us, raw_deg = self.raw_window()
+        return self.rate(t_raw_us, raw_deg, axial_deg)
 
     @staticmethod
     def rate(t_us, angles_deg, centre_deg):
@@ -132,3 +152,46 @@ class KalmanRate:
         kf.update(float(axial_deg), axial=True)
         rate = kf.rate_deg_s
         return rate if math.isfinite(rate) else None
+
+    def from_estimate(self, t_us, axial_deg, unwrapped_deg):
+        """The reading's one method: :meth:`rate` of the axial estimate."""
+        return self.rate(t_us, axial_deg)
+
+
+class GyroRate:
+    """Rate from the drone's gyro: the error's rate with the disk's taken as zero, ``−θ̇_drone`` (°/s).
+
+    Parameters
+    ----------
+    gyro : object
+        The drone (its ``rate_deg_s``, °/s).
+    """
+
+    def __init__(self, gyro):
+        self.gyro = gyro
+
+    def from_estimate(self, t_us, axial_deg, unwrapped_deg):
+        """The reading's one method: minus the drone's rate now."""
+        return -float(self.gyro.rate_deg_s)
+
+
+def rate_reading(name, span_ms=None, raw_window=None, gyro=None):
+    """The reading called ``name`` (:data:`models.loop.config.SNN_RATES`, or ``"difference_<n>ms"``).
+
+    Parameters
+    ----------
+    name : str
+    span_ms : int, optional
+        Span of a ``"difference_*"`` reading (default: the one in its name).
+    raw_window, gyro : optional
+        What :class:`WindowSlope` and :class:`GyroRate` read.
+    """
+    if name.startswith("difference_") and name.endswith("ms"):
+        return FiniteDifference(int(name[len("difference_"):-len("ms")]) if span_ms is None else span_ms)
+    if name == "window_slope":
+        return WindowSlope(raw_window)
+    if name == "kalman":
+        return KalmanRate.like_cpu_path()
+    if name == "gyro":
+        return GyroRate(gyro)
+    raise RateReadingError(f"rate_reading.name: no rate reading {name!r}")
