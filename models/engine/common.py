@@ -1,4 +1,4 @@
-"""What both compiled engines share: their error, the checks of a network they can execute, and the
+"""What the compiled engines share: their errors, the checks of a network they can execute, and the
 reading of a pathway's synapses into rows by presynaptic neuron.
 
 The vision engine (:mod:`models.engine.vision_description`) and the controller's
@@ -8,6 +8,10 @@ step, each synaptic pathway runs ``on_pre`` only, without delay, and its synapse
 CSR table by presynaptic neuron in ascending Brian2 synapse index (the order in which Brian2's
 generated code delivers a neuron's spike). What a network holds that an engine cannot execute
 exactly is refused with :class:`FastEngineError`, which names the object.
+
+The generic engine (:mod:`models.engine.generic`) runs any network the checker reads as
+compartments; :func:`admit` is its admission (what it admits and what it refuses), and its
+refusals are :class:`GenericEngineError`, a :class:`FastEngineError`.
 """
 
 from contextlib import contextmanager
@@ -18,13 +22,24 @@ import numpy as np
 from loihi_constraints.compartment import LOIHI_SCHEDULE
 from models.errors import ModelError
 
-__all__ = ["FastEngineError", "normalise_code", "timestep", "check_schedule", "neuron_groups", "check_pathway",
-           "synapse_arrays", "csr_rows", "concatenate", "mark_executed", "numpy_description"]
+__all__ = ["FastEngineError", "GenericEngineError", "MONITORS", "admit", "normalise_code", "timestep",
+           "check_schedule", "neuron_groups", "check_pathway", "synapse_arrays", "csr_rows", "concatenate",
+           "mark_executed", "numpy_description"]
 
 
 class FastEngineError(ModelError, ValueError):
     """The network holds something the compiled kernel cannot execute exactly; the message names
     the object, what it holds and what the kernel accepts."""
+
+
+class GenericEngineError(FastEngineError):
+    """A network, or a part of one, that the generic engine does not run.
+
+    The message names the object (group, synapses, operation), the term that blocks it and why,
+    e.g. ``compile_network: network network: the checker finds terms a Loihi compartment cannot
+    express, which the engine does not run either: neurongroup: 'v -= 1' (a reset that depends on
+    the state; ...)``.
+    """
 
 
 def normalise_code(code):
@@ -147,3 +162,98 @@ def numpy_description():
         yield
     finally:
         b2.prefs.codegen.target = previous
+
+
+# --- the generic engine's admission --------------------------------------------------------------
+
+#: Objects that only record; the engine records every group's spikes instead.
+MONITORS = (b2.SpikeMonitor, b2.StateMonitor, b2.PopulationRateMonitor, b2.EventMonitor)
+
+
+def admit(network, namespace=None, host_groups=()):
+    """The checker's description of ``network`` and its one time step, or :class:`GenericEngineError`
+    naming what blocks it: the generic engine's admission.
+
+    A network is admitted when the Loihi checker's reader
+    (:func:`loihi_constraints.describe.describe_network`) finds nothing inexpressible in it (every
+    group a compartment: leak, current, bias, threshold, reset, refractory period; every synapse an
+    addition to the voltage or the current), and when every object is one the engine executes:
+    groups and their state updaters, thresholds and resets; synaptic ``on_pre`` pathways with
+    their delays (static, or plastic through ``on_pre`` statements alone, as the controller's
+    third-factor rule); PoissonInput; SpikeGeneratorGroup, PoissonGroup and host input groups
+    (their spikes are inputs); monitors (the engine records every group's spikes itself); a
+    :func:`loihi_constraints.compartment.lif_group`'s own current decay; all on one time step.
+    Everything else is refused by name: the checker's inexpressible terms (a conductance, an
+    exponential term, a subtractive reset, two current time constants, a run_regularly),
+    ``on_post`` pathways and synaptic traces (STDP), summed variables, custom events, network
+    operations, objects on other clocks.
+
+    Parameters
+    ----------
+    network : brian2.Network
+    namespace : dict, optional
+        The run namespace (where the equations' identifiers resolve).
+    host_groups : iterable of str
+        Groups whose spikes the host sets (through network operations); their spikes are
+        inputs of the engine's run, and the network operations are left to the host.
+
+    Returns
+    -------
+    description : loihi_constraints.describe.NetworkDescription
+    dt_s : float
+        The step (s) of every object but the monitors and the network operations.
+    """
+    from loihi_constraints.describe import describe_network
+
+    try:
+        description = describe_network(network, label=network.name, namespace=namespace)
+    except Exception as exc:  # the checker's own refusal (no compartments, a group outside the network)
+        raise GenericEngineError(f"compile_network: network {network.name}: the checker cannot read it ({exc})") \
+            from exc
+    refused = [f for f in description.findings if f.get("resource") == "inexpressible"]
+    if refused:
+        listed = "; ".join(f"{f['group']}: {f['value']!r} ({f['message']})" for f in refused)
+        raise GenericEngineError(f"compile_network: network {network.name}: the checker finds terms a Loihi "
+                                 f"compartment cannot express, which the engine does not run either: {listed}")
+    objects = {obj.name: obj for obj in network.objects}
+    refused = []
+    for syn in description.synapses:
+        obj = objects.get(syn.name)
+        traces = [eq.varname for eq in obj.equations.ordered if eq.type == "differential equation"] + (
+            [eq.varname for eq in obj.event_driven.ordered] if getattr(obj, "event_driven", None) else []) \
+            if obj is not None else []
+        if syn.on_post.strip() or (syn.plastic and traces):
+            refused.append((syn, traces))
+    if refused:
+        listed = "; ".join(
+            f"{syn.name}: " + "; ".join(line.strip() for line in (syn.on_pre + "\n" + syn.on_post).splitlines()
+                                        if line.strip())
+            + (f" (traces {', '.join(traces)})" if traces else "")
+            for syn, traces in refused)
+        raise GenericEngineError(f"compile_network: synapses with a postsynaptic pathway or synaptic traces "
+                                 f"({listed}); the engine runs on_pre statements only (static synapses, and "
+                                 "plasticity written in on_pre alone)")
+    hosts = set(host_groups)
+    for entry in description.ignored:
+        name = entry.split(" ")[0]
+        if "NetworkOperation" in entry and hosts:
+            continue  # the host's own code: the host groups' spikes are given instead
+        if "host code" in entry and "of input" in entry:
+            continue  # the code of an input group whose spikes are given
+        raise GenericEngineError(f"compile_network: {name}: {entry[len(name):].strip(' ()')}; the engine runs "
+                                 "no host code or objects outside the checker's reading"
+                                 + (" (name the groups it drives in host_groups to give their spikes instead)"
+                                    if "NetworkOperation" in entry else ""))
+    for obj in network.objects:
+        if isinstance(obj, b2.Synapses):
+            for name in getattr(obj, "_summed_updaters", {}) or {}:
+                raise GenericEngineError(f"compile_network: synapses {obj.name}: summed variable {name}; the engine "
+                                         "runs no summed variables")
+        if isinstance(obj, b2.NeuronGroup) and set(obj.events) - {"spike"}:
+            raise GenericEngineError(f"compile_network: group {obj.name}: custom events "
+                                     f"{sorted(set(obj.events) - {'spike'})}; the engine runs spikes only")
+    clocks = {obj.clock.dt_ for obj in network.objects if not isinstance(obj, MONITORS + (b2.NetworkOperation,))}
+    if len(clocks) != 1:
+        raise GenericEngineError(f"compile_network: network {network.name}: objects with time steps "
+                                 f"{sorted(clocks)} s; the engine runs one time step")
+    return description, float(clocks.pop())

@@ -1,6 +1,6 @@
 """A Brian2 network compiled for the generic kernel, and its runs.
 
-:func:`compile_network` admits the network (:mod:`~models.engine.generic.admission`), lets Brian2
+:func:`compile_network` admits the network (:func:`models.engine.common.admit`), lets Brian2
 write its NumPy code objects (a run of zero duration on the NumPy target: nothing is compiled
 and no step is computed), translates each object's statements
 (:mod:`~models.engine.generic.translate`) and lays out the kernel's tables. The network's state
@@ -22,8 +22,8 @@ from brian2.groups.neurongroup import Resetter, StateUpdater, Thresholder
 
 from loihi_constraints.compartment import declared_input, parameters_of
 
-from .admission import MONITORS, admit
-from .errors import GenericEngineError
+from models.engine.common import MONITORS, GenericEngineError, admit
+
 from .kernel import (G_SIZE, K_EXT, OP_GIVEN, OP_PATHWAY, OP_PROGRAM, OP_RESET, OP_THRESHOLD, P_NSYN, S_COND,
                      S_LASTSPIKE, S_NOTREF, S_PATHWAY, S_START, S_STOP, run_steps)
 from .translate import Memory, ProgramBuilder, code_statements, variable_key
@@ -135,12 +135,7 @@ class GenericNetwork:
     def __init__(self, network, namespace=None, host_groups=()):
         self.name = network.name
         self.host_groups = set(host_groups)
-        self.description = admit(network, namespace, self.host_groups)
-        clocks = {obj.clock.dt_ for obj in network.objects if not isinstance(obj, MONITORS + (b2.NetworkOperation,))}
-        if len(clocks) != 1:
-            raise GenericEngineError(f"compile_network: network {network.name}: objects with time steps "
-                                     f"{sorted(clocks)} s; the engine runs one time step")
-        self.dt_s = float(clocks.pop())
+        self.description, self.dt_s = admit(network, namespace, self.host_groups)
         previous = b2.prefs.codegen.target
         b2.prefs.codegen.target = "numpy"
         try:

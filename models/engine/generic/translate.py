@@ -12,7 +12,7 @@ statements and every sub-expression of constants (values nothing writes during t
 evaluated here with NumPy, the rest becomes kernel rows, one IEEE operation per node of the
 expression tree, in the tree's order.
 
-What it cannot translate it refuses with :class:`~models.engine.generic.errors.GenericEngineError`
+What it cannot translate it refuses with :class:`models.engine.common.GenericEngineError`
 naming the object and the term: a random number (``rand()``, ``randn()``), an unknown function,
 a write to a shared variable. Synaptic statements run as Brian2's NumPy target runs them: each
 over all events due, or, where a statement writes a pre- or postsynaptic variable that it or an
@@ -32,7 +32,8 @@ from brian2.input.binomial import BinomialFunction
 from brian2.parsing.rendering import NumpyNodeRenderer
 from brian2.utils.stringtools import get_identifiers
 
-from .errors import GenericEngineError
+from models.engine.common import GenericEngineError
+
 from .kernel import (F_BOOL, F_INT, I_ABS, I_ACC_ADD, I_ACC_DIV, I_ACC_MUL, I_ACC_SUB, I_ADD, I_AND, I_CEIL, I_CLIP,
                      I_DIV, I_EQ, I_EXP, I_FLOOR, I_FLOORDIV, I_GE, I_GT, I_LE, I_LOG, I_LT, I_MOD, I_MOV, I_MUL, I_NE,
                      I_NEG, I_NOT, I_OR, I_POW, I_SELECT, I_SQRT, I_STORE, I_SUB, I_TIMESTEP, I_TRUNC, K_MAIN,
