@@ -4,7 +4,8 @@ Rows, for the compiled kernel (:mod:`models.engine.fast_controller`, the default
 runtime (the reference, measured in the same sitting): the time to build the network; its
 real-time factor (wall time per simulated second) alone (the host only sets inputs) and in the
 closed loop with the plant (the adaptation experiment's trial); the CPU PD loop's, for
-comparison; the closed loop with the spiking vision and the spiking PD (goal RTF <= 0.1); Table I
+comparison, and the CPU time of its loop with encoder feedback beside the same loop on the true
+roll; the closed loop with the spiking vision and the spiking PD (goal RTF <= 0.1); Table I
 in full (``python -m models.adaptation``, goal <= 60 s on 2 cores; not with ``--quick``); and the
 largest difference between the spiking command and the CPU formula over a grid of the input
 codes, in output bins.
@@ -13,7 +14,7 @@ codes, in output bins.
 import os
 import time
 
-from benchmarks._timing import best_value, spread, wall_time
+from benchmarks._timing import best_value, cpu_time, spread, wall_time
 
 __all__ = ["run"]
 
@@ -91,6 +92,37 @@ def _table_i():
     return time.perf_counter() - wall, time.process_time() - cpu
 
 
+def _pd_loop_cpu_s(measurement, duration_s=5.0):
+    """CPU time (s) of ``duration_s`` of :func:`models.control.controller_cpu.run_pd_loop` (set points
+    0°, +20°, −20°, with the paper's extra mass) measuring the roll by ``measurement``."""
+    from models.control.controller_cpu import SetPoints, run_pd_loop
+    from plant.rig import PAPER_EXTRA_MASS_KG
+
+    plan = SetPoints([0.0, 1.0, 2.5], [0.0, 20.0, -20.0])
+    return cpu_time(lambda: run_pd_loop(plan, duration_s, extra_mass_kg=PAPER_EXTRA_MASS_KG, measurement=measurement))
+
+
+def _engine_rows(name, measure, durations, repeats, goal, notes, warm_up_s=0.002, unit="wall s / sim s",
+                 kernel="compiled kernel"):
+    """The two rows of one measurement on both engines, in this sitting: Brian2's runtime (the
+    reference, once, after a brief warm-up run: its Cython compile, minutes on a cold cache, is not
+    its speed) and the compiled kernel (the best of ``repeats``, after a warm-up run).
+
+    ``measure(duration_s, engine)`` returns the wall time per simulated second; ``durations`` and
+    ``notes`` are (Brian2's, the kernel's).
+    """
+    (brian_duration, duration), (brian_note, fast_note) = durations, notes
+    measure(warm_up_s, "brian2")
+    brian = measure(brian_duration, "brian2")
+    measure(warm_up_s, "fast")
+    fast, values = best_value(repeats, lambda: measure(duration, "fast"))
+    return [{"name": f"{name}, Brian2 runtime", "value": brian, "unit": unit, "goal": "reference",
+             "note": f"{brian_duration:g} s simulated, {brian_note}"},
+            {"name": f"{name} ({kernel})", "value": fast, "unit": unit, "goal": goal,
+             "note": f"{duration:g} s simulated, {fast_note}, best of {repeats} ({spread(values)}); "
+                     f"{brian / fast:.0f}x faster than the Brian2 runtime (same sitting)"}]
+
+
 def run(quick=False):
     """Benchmark rows (see the module docstring)."""
     from models.experiments import adaptation
@@ -113,45 +145,31 @@ def run(quick=False):
     rows.append({"name": "controller_snn build (compiled kernel)", "value": fast_build, "unit": "s", "goal": "<= 5",
                  "note": f"Brian2 description (NumPy target, nothing compiled) + compile_controller, best of "
                          f"{repeats} ({spread(builds)}); the Brian2 runtime's build {brian_build:.2f} s (Cython cache)"})
-    # each Brian2 reference runs once briefly first: its Cython compile (minutes on a cold cache) is
-    # not its speed
-    _open_loop_rtf(0.002, "brian2")
-    brian_open = _open_loop_rtf(brian_duration, "brian2")
-    fast_open, opens = best_value(repeats, lambda: _open_loop_rtf(duration, "fast"))
-    rows.append({"name": "controller_snn open loop RTF, Brian2 runtime", "value": brian_open,
-                 "unit": "wall s / sim s", "goal": "reference",
-                 "note": f"{brian_duration:g} s simulated, dt 0.25 ms, host sets inputs each 1 ms, Cython"})
-    rows.append({"name": "controller_snn open loop RTF (compiled kernel)", "value": fast_open,
-                 "unit": "wall s / sim s", "goal": "<= 0.1",
-                 "note": f"{duration:g} s simulated, best of {repeats} ({spread(opens)}); "
-                         f"{brian_open / fast_open:.0f}x faster than the Brian2 runtime (same sitting)"})
-    adaptation.run_snn_trial(PAPER_EXTRA_MASS_KG, (20.0,), 0.01, engine="brian2")
-    brian_closed = adaptation.run_snn_trial(PAPER_EXTRA_MASS_KG, (20.0,), brian_duration, engine="brian2").wall_s
-    adaptation.run_snn_trial(PAPER_EXTRA_MASS_KG, (20.0,), 0.01, engine="fast")
-    fast_closed, closed = best_value(repeats, lambda: adaptation.run_snn_trial(PAPER_EXTRA_MASS_KG, (20.0,), duration,
-                                                                           engine="fast").wall_s / duration)
-    rows.append({"name": "controller_snn closed loop RTF, Brian2 runtime", "value": brian_closed / brian_duration,
-                 "unit": "wall s / sim s", "goal": "reference",
-                 "note": "with the plant and the encoder, as in python -m models.adaptation --engine brian2"})
-    rows.append({"name": "controller_snn closed loop RTF (compiled kernel)", "value": fast_closed,
-                 "unit": "wall s / sim s", "goal": "<= 0.1",
-                 "note": f"as python -m models.adaptation; best of {repeats} ({spread(closed)}); "
-                         f"{brian_closed / brian_duration / fast_closed:.0f}x faster than the Brian2 runtime"})
+
+    def closed_loop(duration_s, engine):
+        return adaptation.run_snn_trial(PAPER_EXTRA_MASS_KG, (20.0,), duration_s, engine=engine).wall_s / duration_s
+
+    rows += _engine_rows("controller_snn open loop RTF", _open_loop_rtf, (brian_duration, duration), repeats, "<= 0.1",
+                         ("dt 0.25 ms, host sets inputs each 1 ms, Cython", "the host sets inputs each 1 ms"))
+    rows += _engine_rows("controller_snn closed loop RTF", closed_loop, (brian_duration, duration), repeats, "<= 0.1",
+                         ("with the plant and the encoder, as in python -m models.adaptation --engine brian2",
+                          "as python -m models.adaptation (the plant, the encoder feedback)"), warm_up_s=0.01)
     trace = adaptation.run_cpu_trial(PAPER_EXTRA_MASS_KG, (20.0,), duration)
     rows.append({"name": "controller_cpu closed loop RTF", "value": trace.wall_s / duration, "unit": "wall s / sim s",
                  "goal": "<= 0.2", "note": "run_pd_loop, same plant and encoder"})
-    loop_duration = 1.0 if quick else 3.0
-    _closed_loop_rtf(0.002, "brian2")
-    brian_loop = _closed_loop_rtf(0.3 if quick else 1.0, "brian2")
-    _closed_loop_rtf(0.002, "fast")
-    fast_loop, loops = best_value(repeats, lambda: _closed_loop_rtf(loop_duration, "fast"))
-    rows.append({"name": "closed loop RTF, spiking vision + spiking PD, Brian2 runtime", "value": brian_loop,
-                 "unit": "s/s", "goal": "reference",
-                 "note": f"{0.3 if quick else 1.0:g} s at 1200 deg/s, camera and plant included, Cython"})
-    rows.append({"name": "closed loop RTF, spiking vision + spiking PD (compiled kernels)", "value": fast_loop,
-                 "unit": "s/s", "goal": "<= 0.1",
-                 "note": f"{loop_duration:g} s at 1200 deg/s, camera and plant included, best of {repeats} "
-                         f"({spread(loops)}); {brian_loop / fast_loop:.0f}x faster than the Brian2 runtime"})
+    _pd_loop_cpu_s("encoder", 0.1)
+    encoder, encoders = best_value(3, lambda: _pd_loop_cpu_s("encoder"))
+    true_roll, _ = best_value(3, lambda: _pd_loop_cpu_s("true"))
+    rows.append({"name": "controller_cpu loop with encoder feedback, CPU per 5 s simulated", "value": encoder,
+                 "unit": "CPU s", "goal": "<= 0.136",
+                 "note": f"run_pd_loop through EncoderFeedbackPath (20 kHz readings, 10 ms slope), best of 3 "
+                         f"({spread(encoders)}); the same loop on the true roll (no encoder), same sitting: "
+                         f"{true_roll:.3f} s; goal: the dedicated loop the path replaced, 0.127-0.136 s on the "
+                         "project's 2-core machine"})
+    rows += _engine_rows("closed loop RTF, spiking vision + spiking PD", _closed_loop_rtf,
+                         (0.3 if quick else 1.0, 1.0 if quick else 3.0), repeats, "<= 0.1",
+                         ("at 1200 deg/s, camera and plant included, Cython", "at 1200 deg/s, camera and plant included"),
+                         unit="s/s", kernel="compiled kernels")
     if not quick:
         wall, cpu = _table_i()
         rows.append({"name": "Table I in full (python -m models.adaptation), wall", "value": wall, "unit": "s",

@@ -197,6 +197,11 @@ class _Loop:
         self._estimate, self._estimate_rate = rec["estimate_deg"], rec["estimate_rate_deg_s"]
         self._command = rec["command_u"]
         self.step_counter = None
+        self._no_events = None  # the millisecond's events without a camera: one empty array for every tick
+        if parts.camera is None:
+            from plant.events import empty_events
+
+            self._no_events = empty_events()
         if parts.camera is not None:
             from models.loop.starvation import EventStepCounter
 
@@ -260,9 +265,7 @@ class _Loop:
                 seen_end = float(seen_cam[-1])
                 self.step_counter.add(events, t_cam_us, seen_cam)
             else:
-                from plant.events import empty_events
-
-                events = empty_events()
+                events = self._no_events
         parts.vision.observe(events, t_end_us, seen_end)
 
         self.k += 1
@@ -309,8 +312,9 @@ class _Loop:
     @staticmethod
     def _samples_after(pieces, t_us):
         """The plant's samples in (t_us, t_end]: the pieces joined, a start sample dropped."""
-        t_cat = np.concatenate([np.atleast_1d(ts) for ts, _ in pieces]).astype(float)
-        r_cat = np.concatenate([np.atleast_1d(rs) for _, rs in pieces]).astype(float)
+        # (concatenate gives a new array: no second copy where it is float64 already)
+        t_cat = np.concatenate([np.atleast_1d(ts) for ts, _ in pieces]).astype(float, copy=False)
+        r_cat = np.concatenate([np.atleast_1d(rs) for _, rs in pieces]).astype(float, copy=False)
         later = t_cat > t_us * 1e-6 + 1e-9  # drop a start sample if the plant returns one
         return t_cat[later], r_cat[later]
 
