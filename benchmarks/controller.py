@@ -168,7 +168,8 @@ def run(quick=False):
                          "project's 2-core machine"})
     rows += _engine_rows("closed loop RTF, spiking vision + spiking PD", _closed_loop_rtf,
                          (0.3 if quick else 1.0, 1.0 if quick else 3.0), repeats, "<= 0.1",
-                         ("at 1200 deg/s, camera and plant included, Cython", "at 1200 deg/s, camera and plant included"),
+                         ("at 1200 deg/s, camera and plant included, Cython",
+                          "at 1200 deg/s, camera and plant included"),
                          unit="s/s", kernel="compiled kernels")
     if not quick:
         wall, cpu = _table_i()
