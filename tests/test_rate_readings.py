@@ -173,3 +173,29 @@ def test_a_path_moved_to_another_network_keeps_its_reading():
         assert (moved.rate_reading, moved.rate_span, moved.unwrap, moved.gyro) == (
             path.rate_reading, path.rate_span, path.unwrap, path.gyro)
     assert SpikingVisionPath(RampNetwork(), rate_span_ms=3).on_network(RampNetwork()).rate_span == 3
+
+
+def test_every_configured_reading_is_an_object_with_one_method():
+    """rate_reading() builds each reading of SNN_RATES once; each answers from_estimate(t_us, axial,
+    unwrapped) as its own rate method does; an unknown name is refused by name."""
+    from models.loop.rate_readings import GyroRate, rate_reading
+
+    t_us, angles = np.array([0.0, 1000.0, 2000.0]), np.array([10.0, 10.5, 11.0])
+    for name in SNN_RATES:
+        reading = rate_reading(name, raw_window=lambda: (t_us, angles), gyro=Gyro())
+        assert callable(reading.from_estimate)
+        if name.startswith("difference_"):
+            span = int(name[len("difference_"):-len("ms")])
+            assert isinstance(reading, FiniteDifference) and reading.span == span
+            assert reading.from_estimate(0, 80.0, 80.0) is None
+            assert reading.from_estimate(1000, -89.0, 91.0) == pytest.approx(11000.0)  # 11° in 1 ms, unwrapped
+        elif name == "window_slope":
+            assert isinstance(reading, WindowSlope)
+            assert reading.from_estimate(2000, 10.5, 10.5) == pytest.approx(500.0)  # 0.5° per ms
+        elif name == "kalman":
+            assert isinstance(reading, KalmanRate) and reading.from_estimate(0, 5.0, 5.0) is None
+        else:
+            assert isinstance(reading, GyroRate) and reading.from_estimate(0, 5.0, 5.0) == -321.0
+    assert rate_reading("difference_5ms", span_ms=3).span == 3
+    with pytest.raises(RateReadingError, match="'spline'"):
+        rate_reading("spline")
