@@ -50,7 +50,7 @@ arrays (:meth:`models.engine.vision_executor.NetworkExecutor._pack`), so that th
 
 from numba import njit
 
-from models.engine.pairwise_sum import PAIRWISE_DEPTH, numpy_sum, pairwise_sum
+from models.engine.pairwise_sum import PAIRWISE_DEPTH, numpy_sum, pairwise_sum  # (the first two stay importable here)
 from models.engine.vision_description import KIND_LIF
 
 __all__ = ["advance_kernel", "numpy_sum", "MODE_SCAN", "MODE_FUSED"]
