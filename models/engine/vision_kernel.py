@@ -48,9 +48,11 @@ millisecond (20 steps) and the window's sums; its tables and most of its state a
 arrays (:meth:`models.engine.vision_executor.NetworkExecutor._pack`), so that the call passes few arguments.
 """
 
+import numpy as np  # noqa: F401 (np.int64 in kernels)
 from numba import njit
 
-from models.engine.pairwise_sum import PAIRWISE_DEPTH, numpy_sum, pairwise_sum  # (the first two stay importable here)
+# (PAIRWISE_DEPTH and numpy_sum stay importable from here)
+from models.engine.pairwise_sum import PAIRWISE_DEPTH, numpy_sum, pairwise_sum as _pairwise_sum
 from models.engine.vision_description import KIND_LIF
 
 __all__ = ["advance_kernel", "numpy_sum", "MODE_SCAN", "MODE_FUSED"]
@@ -377,8 +379,8 @@ def _window_sums(now, n_samples, head, total, ring, table, work, scalars):
             position = 0
     frames = ring[2:5]
     partial = work[3 + 2 * n_samples:]
-    work[0] = 0.0 + pairwise_sum(values_0, 0, count, frames, partial)  # numpy.sum: 0.0 + the pairwise sum
-    work[1] = 0.0 + pairwise_sum(values_1, 0, count, frames, partial)
+    work[0] = 0.0 + _pairwise_sum(values_0, 0, count, frames, partial)  # numpy.sum: 0.0 + the pairwise sum
+    work[1] = 0.0 + _pairwise_sum(values_1, 0, count, frames, partial)
     work[2] = count
     scalars[S_WINDOW_SAMPLES_NOW] = count
 
