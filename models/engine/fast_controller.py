@@ -103,13 +103,23 @@ class FastPDController(SpikingPDController):
         self._steps_per_command = int(self.params.steps_per_command)
         for key in ("error", "rate"):
             self._groups[self._gid[key], G_FIRE] = int(self.groups[key].variables["fire_index"].get_value())
+        self._command_group = self._gid["command"]
+        self._command_start = int(c.groups[self._command_group, G_START])
+        self._pack_arguments()
+
+    def _pack_arguments(self):
+        """The kernel's arguments after the step count, in its order (again whenever an array is replaced)."""
+        c = self.compiled
+        self._arguments = (self._groups, c.group_floats, c.pathways, c.pathway_clip, c.indptr, c.post, self._weight,
+                           self._v, self._lastspike, self._notref, self._var, self._spikes, self._spike_start,
+                           self._spike_count, self._new_spikes, self._record, self._rec_index, self._rec_step,
+                           self._rec_n, self._monitor, self._monitor_period, self._monitor_out)
 
     # --- the kernel ------------------------------------------------------------------------------
     def advance(self, n_steps):
         """Compute the next ``n_steps`` steps."""
         if not (isinstance(n_steps, (int, np.integer)) and n_steps >= 0):
             raise FastEngineError(f"FastPDController.advance.n_steps: must be an integer >= 0 (got {n_steps!r})")
-        c = self.compiled
         end = self.step + int(n_steps)
         if len(self._monitor):
             rows = -(-end // self._monitor_period)
@@ -117,19 +127,16 @@ class FastPDController(SpikingPDController):
                 grown = np.zeros((max(rows, 2 * self._monitor_out.shape[0]), len(self._monitor)))
                 grown[:self._monitor_out.shape[0]] = self._monitor_out
                 self._monitor_out = grown
+                self._pack_arguments()
         while self.step < end:
-            done = advance_controller(self.step, end - self.step, self._groups, c.group_floats, c.pathways, c.pathway_clip,
-                            c.indptr, c.post, self._weight, self._v, self._lastspike, self._notref, self._var,
-                            self._spikes, self._spike_start, self._spike_count, self._new_spikes, self._record,
-                            self._rec_index, self._rec_step, self._rec_n, self._monitor, self._monitor_period,
-                            self._monitor_out)
-            self.step += int(done)
+            self.step += int(advance_controller(self.step, end - self.step, *self._arguments))
             if self.step < end:  # the spike record is full
                 size = 2 * len(self._rec_index)
                 for name in ("_rec_index", "_rec_step"):
                     grown = np.zeros(size, dtype=np.int64)
                     grown[:len(getattr(self, name))] = getattr(self, name)
                     setattr(self, name, grown)
+                self._pack_arguments()
 
     def _last_spikes(self, key):
         g = self._gid[key]
@@ -151,8 +158,10 @@ class FastPDController(SpikingPDController):
         return int(self._groups[self._gid["error"], G_FIRE]), int(self._groups[self._gid["rate"], G_FIRE])
 
     def command_index(self):
-        spikes = self._last_spikes("command")
-        return int(spikes[0]) if len(spikes) else -1
+        g = self._command_group  # (the first spike of the command group's last step, as _last_spikes gives)
+        if self._spike_count[g]:
+            return int(self._spikes[self._spike_start[g]]) - self._command_start
+        return -1
 
     def b_count_now(self):
         return int(self._spike_count[self._gid["b"]])
