@@ -10,7 +10,10 @@ and counts the differences: memory-layer spikes and 1 kHz trace samples (must be
 
 Rows: ``closed-loop RTF`` (wall time / simulated time of the run on the kernel), the same in CPU
 time, peak memory, the Brian2 runtime's RTF and the speed-up (same sitting), where the time goes
-(camera, vision kernel, plant, the rest of the loop), build time, and the mismatch count; then the
+(:data:`SPLIT_ROWS`: the camera, the vision kernel, its feed and read-out, the plant, the starvation
+counters, the disk, the controller, the loop's own Python, the engine's operation, Brian2's run
+loop and the stopwatches, adding up to the instrumented run's time), build time, and the mismatch
+count; then the
 rows this module had before: the CPU vision path's RTF at 800 °/s and, unless ``quick``, the
 README's quick demo (``python -m models.reproduce --quick``) timed as a user runs it.
 
@@ -48,24 +51,73 @@ def _config(duration_s, seed=0, spin_up_s=None):
 
 
 class _Stopwatch:
-    """Accumulated CPU and wall time of the calls of one wrapped method."""
+    """Accumulated wall time and calls of one wrapped method, or of several (their sum; a call
+    made inside another of the same stopwatch is not counted twice)."""
 
     def __init__(self):
         self.wall = 0.0
         self.calls = 0
+        self._depth = 0
+        self._undo = []
 
-    def wrap(self, owner, name):
+    def wrap(self, owner, name, self_only=False):
+        """Time ``owner.name`` (an attribute of an object, a class or a module) until :meth:`unwrap`.
+
+        ``self_only``: a method taking only ``self``, wrapped on its class (Brian2 refuses a
+        ``network_operation`` whose function takes ``*args``).
+        """
         function = getattr(owner, name)
+        watch = self
 
         def timed(*args, **kwargs):
+            if watch._depth:
+                return function(*args, **kwargs)
+            watch._depth += 1
             start = time.perf_counter()
             try:
                 return function(*args, **kwargs)
             finally:
-                self.wall += time.perf_counter() - start
-                self.calls += 1
+                watch.wall += time.perf_counter() - start
+                watch.calls += 1
+                watch._depth -= 1
 
-        setattr(owner, name, timed)
+        wrapper = timed
+        if self_only:
+            def wrapper(obj):
+                return timed(obj)
+        namespace = getattr(owner, "__dict__", {})
+        self._undo.append((owner, name, name in namespace, namespace.get(name)))
+        setattr(owner, name, wrapper)
+
+    def unwrap(self):
+        """Put the wrapped attributes back."""
+        for owner, name, had_own, previous in reversed(self._undo):
+            if had_own:
+                setattr(owner, name, previous)
+            else:  # an object's method from its class
+                delattr(owner, name)
+        self._undo = []
+
+
+def _stopwatch_cost_s(repeats=20000):
+    """Wall time (s) one stopwatch adds to a call: a wrapped call of a function doing nothing
+    less an unwrapped one (best of 3)."""
+    class Probe:
+        def nothing(self):
+            return None
+
+    probe = Probe()
+    plain = min(_loop_time(probe.nothing, repeats) for _ in range(3))
+    _Stopwatch().wrap(probe, "nothing")
+    timed = min(_loop_time(probe.nothing, repeats) for _ in range(3))
+    return max(timed - plain, 0.0) / repeats
+
+
+def _loop_time(function, repeats):
+    start = time.perf_counter()
+    for _ in range(repeats):
+        function()
+    return time.perf_counter() - start
 
 
 def _warm_up_camera(camera):
@@ -79,26 +131,43 @@ def _warm_up_camera(camera):
     spare.events_until(t_us, 1.2 * t_us / 1000.0)
 
 
+#: Where the time of an instrumented run goes: the stopwatches of :func:`measure_trial`. The
+#: parts called inside the loop's tick, then the tick itself and the engine's operation (whose
+#: own shares are what is left of them once the parts inside are taken away).
+TICK_PARTS = ("camera", "plant", "vision_feed", "vision_read", "counters", "disk_grid", "controller")
+WATCHES = TICK_PARTS + ("kernel", "tick", "engine_operation")
+
+
 def measure_trial(engine, duration_s, seed=0, instrument=True):
     """Run one trial in this process; returns its figures (a dict). ``engine``: "fast" or "brian2".
 
-    With ``instrument`` the parts' methods are wrapped in stopwatches (``share_s``: where the time
-    goes); each wrapper costs about a microsecond per call, so the real-time factor of the goal
-    comes from a run without them (:func:`measure_fast_trial`).
+    With ``instrument`` the parts' methods, the loop's tick and the compiled engine's operation
+    are wrapped in stopwatches (``share_s``: where the time goes, ``calls``: how often each was
+    called, ``stopwatch_s``: the estimated cost of the stopwatches themselves); each costs about
+    a microsecond per call, so the real-time factor of the goal comes from a run without them
+    (:func:`measure_fast_trial`).
     """
     from models.brian_setup import configure_brian
+    from models.engine.fast_vision import FastHoughNetwork, build_fast_parts
+    from models.loop import runner, starvation
     from models.loop.closed_loop import build_parts, run_closed_loop
-    from models.engine.fast_vision import build_fast_parts
 
     configure_brian()
     config = _config(duration_s, seed)
+    watches = {name: _Stopwatch() for name in WATCHES}
+    if instrument:  # (on classes and modules: before the parts and the loop bind them)
+        watches["engine_operation"].wrap(FastHoughNetwork, "_end_of_period", self_only=True)
+        watches["tick"].wrap(runner._Loop, "tick", self_only=True)
+        watches["tick"].wrap(runner._Loop, "_tick_on_grid", self_only=True)
+        watches["disk_grid"].wrap(runner._DiskOnSubstepGrid, "window")
+        watches["counters"].wrap(starvation, "count_events_per_step")
+        watches["counters"].wrap(starvation.EventStepCounter, "add")
     cpu0, wall0 = time.process_time(), time.perf_counter()
     parts = build_fast_parts(config) if engine == "fast" else build_parts(config)
     if engine == "fast":  # compile the kernels before the clock starts (Numba's cache makes it quick)
         parts.vision.snn.warm_up()
     _warm_up_camera(parts.camera)
     build_s = time.perf_counter() - wall0
-    watches = {name: _Stopwatch() for name in ("camera", "plant", "vision_feed", "vision_read", "kernel")}
     if instrument:
         watches["camera"].wrap(parts.camera, "events_until")
         watches["plant"].wrap(parts.drone, "step")
@@ -106,20 +175,48 @@ def measure_trial(engine, duration_s, seed=0, instrument=True):
             watches["plant"].wrap(parts.drone, "step_into")
         watches["vision_feed"].wrap(parts.vision, "observe")
         watches["vision_read"].wrap(parts.vision, "read")
+        watches["controller"].wrap(parts.controller, "command")
         if engine == "fast":
             watches["kernel"].wrap(parts.vision.snn.executor, "advance")
+        for watch in watches.values():  # the warm-up's calls are not the run's
+            watch.wall, watch.calls = 0.0, 0
     cpu1 = time.process_time()
-    result = run_closed_loop(config, parts=parts)
+    try:
+        result = run_closed_loop(config, parts=parts)
+    finally:
+        for watch in watches.values():
+            watch.unwrap()
     cpu_run = time.process_time() - cpu1
     figures = {
         "engine": engine, "duration_s": float(duration_s), "wall_s": float(result.wall_s), "cpu_s": cpu_run,
         "build_s": build_s, "n_events": int(result.n_events),
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "share_s": {name: w.wall for name, w in watches.items()},
+        "calls": {name: w.calls for name, w in watches.items()},
+        "stopwatch_s": _stopwatch_cost_s() if instrument else 0.0,
         "load_average": os.getloadavg()[0], "total_cpu_s": time.process_time() - cpu0,
         "estimate_rmse_deg": float(result.latencies.get("estimate_rmse_deg", float("nan"))),
     }
     return figures
+
+
+def split_of(figures):
+    """Where the instrumented run's wall time went (s), by name; the shares add up to its wall time.
+
+    ``loop``: the tick's own Python (records, the command queue, the calls' glue), ``engine``:
+    the engine's operation outside the kernel, ``brian2``: Brian2's run (its clock, the calls of
+    the two network operations, its start) — each less the stopwatches inside it, which are
+    ``stopwatches``.
+    """
+    share, calls, cost = figures["share_s"], figures["calls"], figures["stopwatch_s"]
+    inside_tick = sum(share[name] for name in TICK_PARTS)
+    tick_calls_inside = sum(calls[name] for name in TICK_PARTS)
+    split = {name: share[name] for name in TICK_PARTS + ("kernel",)}
+    split["loop"] = share["tick"] - inside_tick - tick_calls_inside * cost
+    split["engine"] = share["engine_operation"] - share["kernel"] - calls["kernel"] * cost
+    split["brian2"] = figures.get("instrumented_wall_s", figures["wall_s"]) - share["tick"] - share["engine_operation"]
+    split["stopwatches"] = (tick_calls_inside + calls["kernel"]) * cost
+    return split
 
 
 #: Runs of the trial without stopwatches; the best is the RTF row [chosen: the machines these run
@@ -136,7 +233,8 @@ def measure_fast_trial(duration_s, seed=0, runs=PLAIN_RUNS):
     plains = [measure_trial("fast", duration_s, seed, instrument=False) for _ in range(int(runs))]
     plain = min(plains, key=lambda figures: figures["wall_s"])
     plain["plain_walls_s"] = [figures["wall_s"] for figures in plains]
-    plain["share_s"] = instrumented["share_s"]
+    for key in ("share_s", "calls", "stopwatch_s"):
+        plain[key] = instrumented[key]
     plain["instrumented_wall_s"] = instrumented["wall_s"]
     plain["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return plain
@@ -184,23 +282,61 @@ def _in_subprocess(*args, timeout=1800):
     return json.loads(lines[-1])
 
 
+#: The split rows: (key of :func:`split_of`, row name, what it holds).
+SPLIT_ROWS = (
+    ("camera", "camera", "EventCamera.events_until: its compiled pass and its Python (trajectory checks, the "
+                         "noise window, the kernel's 19 arguments)"),
+    ("kernel", "vision kernel", "the compiled Hough network's 20 steps per ms (NetworkExecutor.advance)"),
+    ("vision_feed", "feed", "SpikingVisionPath.observe: the events into the ring buffer (FastHoughNetwork.feed)"),
+    ("vision_read", "read-out", "SpikingVisionPath.read: the 200-sample average, the rate, the Hough counters"),
+    ("plant", "plant", "DualCopter.step_into (compiled sub-steps), 2 calls per ms (the command switches 50 us "
+                       "into the ms)"),
+    ("counters", "starvation counters", "the events per 50 us step, all and on the horizon (one compiled pass "
+                                        "over the ms's events)"),
+    ("disk_grid", "disk on the sub-step grid", "the disk's angles at the camera's samples, 250 ms per call, a "
+                                               "window per ms"),
+    ("controller", "controller", "the PD's command"),
+    ("loop", "loop's own Python", "the tick's body around the calls above: records, the command queue, the "
+                                  "plant's pieces, the calls themselves"),
+    ("engine", "engine operation", "FastHoughNetwork's end-of-ms network_operation around the kernel"),
+    ("brian2", "Brian2 run loop", "Network.run: its clock, the two network_operation calls per ms, its start "
+                                  "(before_run)"),
+    ("stopwatches", "stopwatches", "the cost of this run's stopwatches (calls x a measured wrapped no-op call); "
+                                   "not in the plain runs"),
+)
+
+
+def split_rows(split, sim, instrumented_wall, calls):
+    """The rows of where the time goes (s per simulated s), from :func:`split_of`."""
+    rows = []
+    for key, name, note in SPLIT_ROWS:
+        first = not rows
+        if first:
+            note += (f" (this row and the next {len(SPLIT_ROWS) - 1}: a run of the trial with a stopwatch around "
+                     f"each part, {instrumented_wall / sim:.3f} s/s in all; they add up to it)")
+        n = calls.get(key)
+        if n:
+            note += f"; {n} calls, {split[key] / n * 1e6:.1f} us each"
+        rows.append({"name": f"closed-loop time: {name}", "value": split[key] / sim, "unit": "s/s", "goal": "",
+                     "note": note})
+    return rows
+
+
 def rows_from(fast, brian, check):
     """Benchmark rows from the figures of the three processes."""
     sim = fast["duration_s"]
     rtf = fast["wall_s"] / sim
-    share = fast["share_s"]
     instrumented_wall = fast.get("instrumented_wall_s", fast["wall_s"])
     walls = fast.get("plain_walls_s", [fast["wall_s"]])
-    other = instrumented_wall - share["camera"] - share["plant"] - share["vision_feed"] - share["vision_read"] \
-        - share["kernel"]
+    split = split_of(fast)
     load = f"load average {fast['load_average']:.1f} on {os.cpu_count()} cores"
     rows = [
-        {"name": "closed-loop RTF", "value": rtf, "unit": "s/s", "goal": "<= 0.1",
+        {"name": "closed-loop RTF", "value": rtf, "unit": "s/s", "goal": "<= 0.05",
          "note": f"{sim:g} s at {SPEED_DEG_S:g} deg/s, spiking vision on the compiled kernel, camera and plant "
                  f"included, one process, no stopwatches, best of {len(walls)} runs (all: "
                  f"{', '.join(f'{w / sim:.3f}' for w in walls)}); {fast['n_events'] / sim / 1e3:.0f} k events/s; "
                  f"{load}; with the stopwatches of the rows below {instrumented_wall / sim:.3f}"},
-        {"name": "closed-loop RTF (CPU time)", "value": fast["cpu_s"] / sim, "unit": "s/s", "goal": "<= 0.1",
+        {"name": "closed-loop RTF (CPU time)", "value": fast["cpu_s"] / sim, "unit": "s/s", "goal": "<= 0.05",
          "note": "the same run's CPU time / simulated time (less sensitive to other processes)"},
         {"name": "closed-loop peak memory", "value": fast["peak_rss_mib"], "unit": "MiB", "goal": "< 1024",
          "note": "maximum resident set of the trial's process (Python, Brian2, Numba, the network, the traces)"},
@@ -210,17 +346,7 @@ def rows_from(fast, brian, check):
                  f"peak memory {brian['peak_rss_mib']:.0f} MiB"},
         {"name": "closed-loop speed-up over Brian2 runtime", "value": (brian["wall_s"] / brian["duration_s"]) / rtf,
          "unit": "x", "goal": ">= 1", "note": "ratio of the two RTFs above"},
-        {"name": "closed-loop time: camera", "value": share["camera"] / sim, "unit": "s/s", "goal": "",
-         "note": "EventCamera.events_until, per simulated second (this and the next four rows: a second run of the "
-                 "trial with a stopwatch around each part)"},
-        {"name": "closed-loop time: vision kernel", "value": share["kernel"] / sim, "unit": "s/s", "goal": "",
-         "note": "the compiled Hough network's 20 steps per ms"},
-        {"name": "closed-loop time: feed and read-out", "value": (share["vision_feed"] + share["vision_read"]) / sim,
-         "unit": "s/s", "goal": "", "note": "events into the ring buffer; the 200-sample average each ms"},
-        {"name": "closed-loop time: plant", "value": share["plant"] / sim, "unit": "s/s", "goal": "",
-         "note": "DualCopter.step_into (compiled sub-steps), 1-2 calls per ms"},
-        {"name": "closed-loop time: rest of the loop", "value": other / sim, "unit": "s/s", "goal": "",
-         "note": "Brian2's clock and network_operation, the loop's Python (encoders, queues, records)"},
+    ] + split_rows(split, sim, instrumented_wall, fast.get("calls", {})) + [
         {"name": "closed-loop build time", "value": fast["build_s"], "unit": "s", "goal": "",
          "note": "rig, camera, Brian2 description of the network, kernel compile (from Numba's cache)"},
         {"name": "closed-loop fast vs Brian2 mismatches", "value": float(check["spike_mismatches"]

@@ -180,3 +180,40 @@ def test_compiled_network_counts_the_event_waits_as_the_path_did():
         latencies.append(run_closed_loop(config, parts=parts).latencies)
     assert latencies[0]["events_delivered"] == latencies[1]["events_delivered"] > 1000
     assert latencies[0]["event_to_vision_ms"] == latencies[1]["event_to_vision_ms"]
+
+
+def _diagnostics_equal(a, b):
+    assert a.keys() == b.keys()
+    for key, value in a.items():
+        if isinstance(value, np.ndarray):
+            assert _same(np.asarray(value, dtype=float), np.asarray(b[key], dtype=float)), key
+        else:
+            assert value == b[key], key
+
+
+@pytest.mark.parametrize("readout", ["dma", "embedded_cpu"])
+def test_the_grid_tick_with_the_project_camera_and_compiled_vision_equals_the_general_tick(readout):
+    """The tick the loop takes with the project's parts (bound methods, the disk and the plant
+    inline, the starvation counter's pass called directly) against the general tick on the same
+    objects (the drone behind a proxy): the same traces, counts, latencies and starvation
+    counters, to the bit, on a 0.3 s trial at 1200 °/s from t = 0 (every layer busy)."""
+    from models.engine.fast_vision import build_fast_parts
+
+    config = ClosedLoopConfig(path="snn", disk=DiskSpec(speed_deg_s=1200.0, spin_up_s=0.0), duration_s=0.3,
+                              readout=readout, seed=2)
+    grid_parts, general_parts = build_fast_parts(config), build_fast_parts(config)
+    general_parts.drone = Opaque(general_parts.drone)
+    assert _Loop(config, grid_parts, None).tick.__func__ is _Loop._tick_on_grid  # (a _Loop changes no part)
+    assert _Loop(config, general_parts, None).tick.__func__ is _Loop.tick
+    grid = run_closed_loop(config, parts=grid_parts)
+    general = run_closed_loop(config, parts=general_parts)
+    for name in grid.TRACE_NAMES:
+        assert _same(getattr(grid, name), getattr(general, name)), name
+    assert grid.n_events == general.n_events > 10_000
+    assert grid.latencies.keys() == general.latencies.keys()
+    for key, value in grid.latencies.items():
+        other = general.latencies[key]
+        assert value == other or (math.isnan(value) and math.isnan(other)), key
+    _diagnostics_equal(grid.diagnostics, general.diagnostics)
+    assert np.sum(grid.diagnostics["events_on_horizon_per_step"]) > 1000
+    assert np.isfinite(grid.estimate_deg).sum() > 200  # the vision estimated

@@ -155,20 +155,30 @@ class FastHoughNetwork(SpikingHoughNetwork):
         from loihi_constraints.compartment import LOIHI_SCHEDULE
 
         if self._engine_network is None:
-            operation = b2.NetworkOperation(self._end_of_period, dt=self.engine_period, when="end",
-                                            name="fast_hough_engine")
+            operation = _PeriodOperation(self._end_of_period, self._forget_engine_clock, dt=self.engine_period,
+                                         when="end", name="fast_hough_engine")
             self._engine_clock_timestep = operation.clock.variables["timestep"]
+            self._engine_timestep_array = None
             self._engine_network = b2.Network(operation, name="fast_hough_engine_network")
             self._engine_network.schedule = list(LOIHI_SCHEDULE)
         return self._engine_network
 
+    def _forget_engine_clock(self):
+        """Before each run: the clock's array is looked up again at the run's first period."""
+        self._engine_timestep_array = None
+
     def _end_of_period(self):
         # the operation's clock counts periods; at the end of period k the steps up to the end of
-        # that period are due (read as an integer: no unit arithmetic in the loop)
-        period = int(self._engine_clock_timestep.get_value().item())
-        target = (period + 1) * self._steps_per_period
-        if target > self.executor.step:
-            self.executor.advance(target - self.executor.step)
+        # that period are due (read as an integer: no unit arithmetic in the loop). The clock's
+        # array is looked up once per run (the lookup goes through the device's weak dictionary,
+        # a few µs): Brian2's run loop itself holds that array for the run and counts in it in place
+        timestep = self._engine_timestep_array
+        if timestep is None:
+            timestep = self._engine_timestep_array = self._engine_clock_timestep.get_value()
+        target = (int(timestep[0]) + 1) * self._steps_per_period
+        executor = self.executor
+        if target > executor.step:
+            executor.advance(target - executor.step)
 
     @property
     def t0_us(self):
@@ -308,6 +318,19 @@ class FastHoughNetwork(SpikingHoughNetwork):
                 self._smoothed_cache[key] = value
         self._last_window = (key, value)
         return value
+
+
+class _PeriodOperation(b2.NetworkOperation):
+    """A ``network_operation`` that calls ``before_run()`` (no arguments) before each run of its
+    Network, after Brian2's own preparation of the operation."""
+
+    def __init__(self, function, before_run, **kwargs):
+        super().__init__(function, **kwargs)
+        self._before_run_callback = before_run
+
+    def before_run(self, run_namespace):
+        super().before_run(run_namespace)
+        self._before_run_callback()
 
 
 #: The bytes of a count of 0.0 (an empty window) in the window's key.

@@ -109,8 +109,8 @@ class _DiskOnSubstepGrid:
         self.substep_us = int(substep_us)
         self.per_tick = int(per_tick)
         self._span = self.BLOCK_TICKS * self.per_tick
-        self._base = None
-        self._t_us = self._angles = None
+        self._first_tick = -self.BLOCK_TICKS  # (no block yet)
+        self._t_rows = self._angle_rows = self._t_us = self._angles = None
 
     @classmethod
     def for_parts(cls, drone, disk, n_ticks):
@@ -133,20 +133,24 @@ class _DiskOnSubstepGrid:
     def window(self, k):
         """(times µs, disk angles °) at tick ``k``'s ``per_tick + 1`` sub-step times: a fresh copy
         of the times (they go to the camera) and a view of the angles."""
-        j0 = k * self.per_tick
-        base = self._base
-        if base is None or j0 < base or j0 + self.per_tick > base + self._span:
-            self._fill(j0)
-            base = j0
-        i = j0 - base
-        stop = i + self.per_tick + 1
-        return self._t_us[i:stop].copy(), self._angles[i:stop]
+        i = k - self._first_tick
+        if not 0 <= i < self.BLOCK_TICKS:
+            self._fill(k)
+            i = 0
+        return self._t_rows[i].copy(), self._angle_rows[i]
 
-    def _fill(self, j0):
+    def _fill(self, k):
+        j0 = k * self.per_tick
         j = np.arange(j0, j0 + self._span + 1, dtype=np.int64)
-        self._t_us = (j * self.substep_us).astype(float)
-        self._angles = np.asarray(self.disk.angle_deg(self._t_us * 1e-6), dtype=float)
-        self._base = j0
+        t_us = (j * self.substep_us).astype(float)
+        angles = np.asarray(self.disk.angle_deg(t_us * 1e-6), dtype=float)
+        # the ticks' windows as rows of overlapping views (consecutive windows share their end sample)
+        shape, stride = (self.BLOCK_TICKS, self.per_tick + 1), self.per_tick * t_us.strides[0]
+        self._t_rows = np.lib.stride_tricks.as_strided(t_us, shape, (stride, t_us.strides[0]), writeable=False)
+        self._angle_rows = np.lib.stride_tricks.as_strided(angles, shape, (stride, angles.strides[0]),
+                                                           writeable=False)
+        self._t_us, self._angles = t_us, angles  # (the views' bases)
+        self._first_tick = k
 
 
 class _Loop:
@@ -160,7 +164,11 @@ class _Loop:
       (:class:`_DiskOnSubstepGrid`);
     * the project's :class:`plant.encoders.Encoder` is a fixed function of the angle, so the
       tick-start readings are taken from the true angles after the run, in one call each; the
-      true seen horizon is wrapped then too.
+      true seen horizon is wrapped then too;
+    * on the grid, :meth:`tick` is :meth:`_tick_on_grid`: the same steps with the parts' methods
+      bound once, the disk's tick angle read from the grid, the plant stepped inline and the
+      starvation counter's compiled pass called directly (the per-tick Python the loop adds
+      to the parts' own calls, measured by ``python -m benchmarks closed_loop``).
 
     Any other part (the tests' stand-ins, a stateful encoder) is called at each tick as before.
     """
@@ -201,6 +209,30 @@ class _Loop:
             from models.loop.starvation import EventStepCounter
 
             self.step_counter = EventStepCounter.for_camera(n, parts.camera)
+        if self.grid is not None:
+            self._bind_grid_tick()
+
+    def _bind_grid_tick(self):
+        """Take :meth:`_tick_on_grid` as :meth:`tick`, with the parts' methods looked up once."""
+        from models.loop import starvation
+        from plant.events import EVENT_DTYPE
+
+        parts = self.parts
+        self._events_dtype = EVENT_DTYPE
+        self._camera_events = parts.camera.events_until
+        self._step_into = parts.drone.step_into
+        self._vision_read = parts.vision.read
+        self._vision_observe = parts.vision.observe
+        self._controller_command = parts.controller.command
+        self._window = self.grid.window
+        # the counter's compiled pass called directly (EventStepCounter.add's work for a horizon
+        # through the image centre: the offsets are zeros), with the offsets allocated once
+        counter = self.step_counter
+        self._count_direct = counter.horizon_line is None
+        self._count_events = starvation.count_events_per_step
+        self._zero_offsets = np.zeros(self.grid.per_tick + 1)
+        self._count_arguments = (self._zero_offsets, counter.geometry, counter.counts, counter.counts_on)
+        self.tick = self._tick_on_grid
 
     def _disk_deg(self, t_s):
         return np.asarray(self.parts.disk.angle_deg(np.asarray(t_s, dtype=float)), dtype=float)
@@ -268,6 +300,80 @@ class _Loop:
         self.k += 1
         if self.progress is not None and (self.k % self.report_every == 0 or self.k == self.n):
             self.progress(self.k * LOOP_PERIOD_US * 1e-6, self.n * LOOP_PERIOD_US * 1e-6)
+
+    def _tick_on_grid(self):
+        """:meth:`tick` for the project's dual-copter, a pure disk and a camera (:class:`_DiskOnSubstepGrid`):
+        the same steps in the same order, the same numbers, with the parts' methods bound once,
+        the disk's tick angle taken from the grid (the same value as its scalar form, the
+        grid's first sample being the tick's time) and the plant stepped inline."""
+        k = self.k
+        if k >= self.n:
+            return
+        t_us = k * LOOP_PERIOD_US
+        drone_deg = float(self.parts.drone.roll_deg)
+        t_cam_us, disk_cam = self._window(k)
+        disk_deg = float(disk_cam[0])
+        self._drone_true[k] = drone_deg
+        self._disk_true[k] = disk_deg
+        if not self.drone_encoder_after:
+            self.rec["drone_encoder_deg"][k] = self.parts.drone_encoder.read(drone_deg)
+        if not self.disk_encoder_after:
+            self.rec["disk_encoder_deg"][k] = self.parts.disk_encoder.read(disk_deg)
+
+        # 1-2. the estimate, the controller, the command's way to the motors
+        error, rate = self._vision_read(t_us)
+        if error is not None:
+            self.last_error = (error, rate)
+        if self.last_error is None:
+            u = 0.0
+        else:
+            error, rate = self.last_error
+            self._estimate[k] = error
+            if rate is not None:
+                self._estimate_rate[k] = rate
+            u = self._controller_command(error, rate)
+        self._command[k] = u
+        queue = self.queue
+        queue.append((t_us + self.readout_us, u, t_us))
+
+        # 3. the plant one millisecond on (as _advance_plant with its rolls buffer)
+        t_end_us = t_us + LOOP_PERIOD_US
+        rolls = self._rolls
+        rolls[0] = drone_deg
+        step_into = self._step_into
+        pos = 1
+        cursor = t_us
+        while queue and queue[0][0] < t_end_us:
+            t_eff, u_new, t_issued = queue.pop(0)
+            if t_eff < cursor:
+                t_eff = cursor
+            if t_eff > cursor:
+                pos += step_into(self.u_applied, (t_eff - cursor) * 1e-6, rolls, pos)
+                cursor = t_eff
+            self.u_applied = u_new
+            self.applied_delay_sum_us += t_eff - t_issued
+            self.applied_count += 1
+        if t_end_us > cursor:
+            pos += step_into(self.u_applied, (t_end_us - cursor) * 1e-6, rolls, pos)
+        if pos != len(rolls):
+            raise RuntimeError(f"run_closed_loop: the plant gave {pos - 1} sub-steps in the tick at {t_us} µs, "
+                               f"expected {len(rolls) - 1}")
+
+        # 4-5. the camera's millisecond, counted, handed to the vision
+        seen_cam = disk_cam - rolls
+        events = self._camera_events(t_cam_us, seen_cam)
+        n_events = len(events)
+        self.n_events += n_events
+        if n_events:
+            if self._count_direct and events.dtype == self._events_dtype:
+                self.step_counter.outside += self._count_events(events, t_cam_us, seen_cam, *self._count_arguments)
+            else:
+                self.step_counter.add(events, t_cam_us, seen_cam)
+        self._vision_observe(events, t_end_us, float(seen_cam[-1]))
+
+        self.k = k = k + 1
+        if self.progress is not None and (k % self.report_every == 0 or k == self.n):
+            self.progress(k * LOOP_PERIOD_US * 1e-6, self.n * LOOP_PERIOD_US * 1e-6)
 
     def _advance_plant(self, t_us, t_end_us, rolls=None):
         """Step the drone from ``t_us`` to ``t_end_us``, switching u at the queued times.
