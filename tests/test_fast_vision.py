@@ -319,6 +319,41 @@ def test_any_split_of_the_steps_into_calls_gives_the_same_spikes_and_v(horizon_e
     assert_same_run(split, reference)
 
 
+
+def test_engine_network_computes_each_period_at_its_end_over_several_runs(horizon_events):
+    """The engine's operation computes the steps up to the end of each 1 ms period it runs, run
+    after run of its Network (its clock's counter read again at each run's start), with the
+    same spikes as direct calls."""
+    import brian2 as b2
+
+    events = horizon_events[horizon_events["t"] < 30_000]
+    bounds = np.searchsorted(events["t"], np.arange(0, 30_001, 1000), side="right")
+    direct = FastHoughNetwork(WIDTH, HEIGHT, monitor_layers=("hough",))
+    for k in range(30):
+        direct.feed(events[bounds[k]:bounds[k + 1]])
+        direct.advance(20)
+    engine = FastHoughNetwork(WIDTH, HEIGHT, monitor_layers=("hough",))
+    network = engine.engine_network
+    fed = []
+
+    def feed_at_start():  # the closed loop's order: the millisecond's events, then its steps
+        k = len(fed)
+        engine.feed(events[bounds[k]:bounds[k + 1]])
+        fed.append(k)
+
+    feeder = b2.NetworkOperation(feed_at_start, dt=1 * b2.ms, when="start", name="test_feeder")
+    network.add(feeder)
+    try:
+        steps_after = []
+        for duration_ms in (10, 5, 15):  # three runs of one Network
+            network.run(duration_ms * b2.ms)
+            steps_after.append(engine.current_step)
+    finally:
+        network.remove(feeder)
+    assert steps_after == [200, 300, 600]
+    assert_same_run(engine, direct)
+
+
 def test_kernel_sum_is_numpy_sum_bit_for_bit():
     """The window's sums use NumPy's pairwise summation: equal to numpy.sum for every length."""
     from models.engine.fast_vision import numpy_sum
