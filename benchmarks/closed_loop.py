@@ -36,6 +36,9 @@ DURATION_S = 10.0
 #: Simulated time on the Brian2 runtime (s) [chosen: its RTF is steady after a second; 10 s would
 #: take minutes on the shared machine]; quick: 0.5 s.
 BRIAN2_DURATION_S = 2.0
+#: Simulated time on the rig with every mechanism on (s) [chosen: its camera sees 3-4 times the
+#: events and the rig's geometry is computed each ms: 4 s keep the four runs short]; quick: 1 s.
+RIG_DURATION_S = 4.0
 #: Simulated time of the spike-for-spike check (s) [chosen: 0.3 s is 6000 steps, about 80 k
 #: events, every layer active].
 CHECK_DURATION_S = 0.3
@@ -43,11 +46,28 @@ CHECK_DURATION_S = 0.3
 _REPO = Path(__file__).resolve().parents[1]
 
 
-def _config(duration_s, seed=0, spin_up_s=None):
+#: The rigs the trial runs on: ``"default"`` (the closed loop's defaults: every mechanism of
+#: :data:`plant.disturbances.MECHANISMS` off) and ``"all_on"`` (the sensitivity study's row
+#: :data:`models.experiments.sensitivity.ALL_ON_NOMINAL`: every rig mechanism on at its nominal
+#: settings, the rig with the motion and events of a real one).
+RIGS = ("default", "all_on")
+
+
+def _config(duration_s, seed=0, spin_up_s=None, rig="default"):
     from models.loop.closed_loop import ClosedLoopConfig, DiskSpec
 
-    return ClosedLoopConfig(path="snn", disk=DiskSpec(kind="constant", speed_deg_s=SPEED_DEG_S, spin_up_s=spin_up_s),
-                            duration_s=float(duration_s), seed=int(seed))
+    config = ClosedLoopConfig(path="snn", disk=DiskSpec(kind="constant", speed_deg_s=SPEED_DEG_S,
+                                                        spin_up_s=spin_up_s),
+                              duration_s=float(duration_s), seed=int(seed))
+    if rig == "default":
+        return config
+    if rig != "all_on":
+        raise ValueError(f"benchmarks.closed_loop: rig must be one of {RIGS} (got {rig!r})")
+    from models.experiments.mechanisms import _apply
+    from models.experiments.sensitivity import ALL_ON_NOMINAL, study_rows
+
+    (changes,) = [row[2] for row in study_rows() if row[0] == ALL_ON_NOMINAL]
+    return _apply(config, changes)
 
 
 class _Stopwatch:
@@ -66,7 +86,9 @@ class _Stopwatch:
         ``self_only``: a method taking only ``self``, wrapped on its class (Brian2 refuses a
         ``network_operation`` whose function takes ``*args``).
         """
-        function = getattr(owner, name)
+        function = getattr(owner, name, None)
+        if function is None:  # (a method another version of the loop does not have)
+            return
         watch = self
 
         def timed(*args, **kwargs):
@@ -135,17 +157,17 @@ def _warm_up_camera(camera):
 #: parts called inside the loop's tick, then the tick itself and the engine's operation (whose
 #: own shares are what is left of them once the parts inside are taken away).
 TICK_PARTS = ("camera", "plant", "vision_feed", "vision_read", "counters", "disk_grid", "controller")
-WATCHES = TICK_PARTS + ("kernel", "tick", "engine_operation")
+WATCHES = TICK_PARTS + ("kernel", "tick", "engine_operation", "rig_geometry")
 
 
-def measure_trial(engine, duration_s, seed=0, instrument=True):
+def measure_trial(engine, duration_s, seed=0, instrument=True, rig="default"):
     """Run one trial in this process; returns its figures (a dict). ``engine``: "fast" or "brian2".
 
     With ``instrument`` the parts' methods, the loop's tick and the compiled engine's operation
     are wrapped in stopwatches (``share_s``: where the time goes, ``calls``: how often each was
     called, ``stopwatch_s``: the estimated cost of the stopwatches themselves); each costs about
     a microsecond per call, so the real-time factor of the goal comes from a run without them
-    (:func:`measure_fast_trial`).
+    (:func:`measure_fast_trial`). ``rig``: one of :data:`RIGS`.
     """
     from models.brian_setup import configure_brian
     from models.engine.fast_vision import FastHoughNetwork, build_fast_parts
@@ -153,7 +175,7 @@ def measure_trial(engine, duration_s, seed=0, instrument=True):
     from models.loop.closed_loop import build_parts, run_closed_loop
 
     configure_brian()
-    config = _config(duration_s, seed)
+    config = _config(duration_s, seed, rig=rig)
     watches = {name: _Stopwatch() for name in WATCHES}
     if instrument:  # (on classes and modules: before the parts and the loop bind them)
         watches["engine_operation"].wrap(FastHoughNetwork, "_end_of_period", self_only=True)
@@ -176,6 +198,9 @@ def measure_trial(engine, duration_s, seed=0, instrument=True):
         watches["vision_feed"].wrap(parts.vision, "observe")
         watches["vision_read"].wrap(parts.vision, "read")
         watches["controller"].wrap(parts.controller, "command")
+        if hasattr(parts.camera, "mount_motion"):  # a camera on a misaligned or vibrating rig: its line
+            watches["rig_geometry"].wrap(parts.camera.geometry, "horizon")
+            watches["rig_geometry"].wrap(parts.camera, "mount_motion")
         if engine == "fast":
             watches["kernel"].wrap(parts.vision.snn.executor, "advance")
         for watch in watches.values():  # the warm-up's calls are not the run's
@@ -188,7 +213,7 @@ def measure_trial(engine, duration_s, seed=0, instrument=True):
             watch.unwrap()
     cpu_run = time.process_time() - cpu1
     figures = {
-        "engine": engine, "duration_s": float(duration_s), "wall_s": float(result.wall_s), "cpu_s": cpu_run,
+        "engine": engine, "rig": rig, "duration_s": float(duration_s), "wall_s": float(result.wall_s), "cpu_s": cpu_run,
         "build_s": build_s, "n_events": int(result.n_events),
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "share_s": {name: w.wall for name, w in watches.items()},
@@ -211,11 +236,13 @@ def split_of(figures):
     share, calls, cost = figures["share_s"], figures["calls"], figures["stopwatch_s"]
     inside_tick = sum(share[name] for name in TICK_PARTS)
     tick_calls_inside = sum(calls[name] for name in TICK_PARTS)
-    split = {name: share[name] for name in TICK_PARTS + ("kernel",)}
+    split = {name: share[name] for name in TICK_PARTS + ("kernel", "rig_geometry")}
+    # (the rig's horizon line is computed inside the camera's call)
+    split["camera"] = share["camera"] - share["rig_geometry"] - calls["rig_geometry"] * cost
     split["loop"] = share["tick"] - inside_tick - tick_calls_inside * cost
     split["engine"] = share["engine_operation"] - share["kernel"] - calls["kernel"] * cost
     split["brian2"] = figures.get("instrumented_wall_s", figures["wall_s"]) - share["tick"] - share["engine_operation"]
-    split["stopwatches"] = (tick_calls_inside + calls["kernel"]) * cost
+    split["stopwatches"] = (tick_calls_inside + calls["kernel"] + calls["rig_geometry"]) * cost
     return split
 
 
@@ -225,12 +252,12 @@ def split_of(figures):
 PLAIN_RUNS = 3
 
 
-def measure_fast_trial(duration_s, seed=0, runs=PLAIN_RUNS):
+def measure_fast_trial(duration_s, seed=0, runs=PLAIN_RUNS, rig="default"):
     """The trial on the compiled kernel in this process: once with stopwatches (where the time
     goes), then ``runs`` times without (the best: the real-time factor, CPU time and build time of
     the goal; all walls in ``plain_walls_s``)."""
-    instrumented = measure_trial("fast", duration_s, seed, instrument=True)
-    plains = [measure_trial("fast", duration_s, seed, instrument=False) for _ in range(int(runs))]
+    instrumented = measure_trial("fast", duration_s, seed, instrument=True, rig=rig)
+    plains = [measure_trial("fast", duration_s, seed, instrument=False, rig=rig) for _ in range(int(runs))]
     plain = min(plains, key=lambda figures: figures["wall_s"])
     plain["plain_walls_s"] = [figures["wall_s"] for figures in plains]
     for key in ("share_s", "calls", "stopwatch_s"):
@@ -286,6 +313,9 @@ def _in_subprocess(*args, timeout=1800):
 SPLIT_ROWS = (
     ("camera", "camera", "EventCamera.events_until: its compiled pass and its Python (trajectory checks, the "
                          "noise window, the kernel's 19 arguments)"),
+    ("rig_geometry", "rig geometry", "a misaligned or vibrating rig's horizon line for the camera's samples "
+                                     "(RigGeometry.horizon and the mount's motion, NumPy), once per ms; 0 on the "
+                                     "default rig"),
     ("kernel", "vision kernel", "the compiled Hough network's 20 steps per ms (NetworkExecutor.advance)"),
     ("vision_feed", "feed", "SpikingVisionPath.observe: the events into the ring buffer (FastHoughNetwork.feed)"),
     ("vision_read", "read-out", "SpikingVisionPath.read: the 200-sample average, the rate, the Hough counters"),
@@ -306,7 +336,7 @@ SPLIT_ROWS = (
 )
 
 
-def split_rows(split, sim, instrumented_wall, calls):
+def split_rows(split, sim, instrumented_wall, calls, prefix="closed-loop"):
     """The rows of where the time goes (s per simulated s), from :func:`split_of`."""
     rows = []
     for key, name, note in SPLIT_ROWS:
@@ -317,9 +347,24 @@ def split_rows(split, sim, instrumented_wall, calls):
         n = calls.get(key)
         if n:
             note += f"; {n} calls, {split[key] / n * 1e6:.1f} us each"
-        rows.append({"name": f"closed-loop time: {name}", "value": split[key] / sim, "unit": "s/s", "goal": "",
+        rows.append({"name": f"{prefix} time: {name}", "value": split[key] / sim, "unit": "s/s", "goal": "",
                      "note": note})
     return rows
+
+
+def rig_rows(fast):
+    """The rows of the trial on the rig with every mechanism on (:data:`RIGS`): its RTF and split."""
+    sim = fast["duration_s"]
+    walls = fast.get("plain_walls_s", [fast["wall_s"]])
+    instrumented_wall = fast.get("instrumented_wall_s", fast["wall_s"])
+    prefix = "closed-loop, rig all on,"
+    rows = [{"name": f"{prefix} RTF", "value": fast["wall_s"] / sim, "unit": "s/s", "goal": "<= 0.05",
+             "note": f"the trial above ({sim:g} s) on the rig of the sensitivity study's 'all on at nominal' row "
+                     f"(every mechanism of plant.disturbances on: imbalance, vibration, sensor noise, thrust noise, "
+                     f"ripple, misalignment); best of {len(walls)} runs (all: "
+                     f"{', '.join(f'{w / sim:.3f}' for w in walls)}); {fast['n_events'] / sim / 1e3:.0f} k events/s; "
+                     f"CPU time {fast['cpu_s'] / sim:.3f} s/s; load average {fast['load_average']:.1f}"}]
+    return rows + split_rows(split_of(fast), sim, instrumented_wall, fast.get("calls", {}), prefix=prefix)
 
 
 def rows_from(fast, brian, check):
@@ -399,9 +444,10 @@ def _demo_rows(quick):
 def run(quick=False):
     """Measure; returns benchmark rows (see :mod:`benchmarks`)."""
     fast = _in_subprocess("fast", 2.0 if quick else DURATION_S)
+    fast_rig = _in_subprocess("fast", 1.0 if quick else RIG_DURATION_S, "all_on")
     brian = _in_subprocess("brian2", 0.5 if quick else BRIAN2_DURATION_S)
     check = _in_subprocess("check", CHECK_DURATION_S)
-    return rows_from(fast, brian, check) + _demo_rows(quick)
+    return rows_from(fast, brian, check) + rig_rows(fast_rig) + _demo_rows(quick)
 
 
 def _child(argv):
@@ -409,7 +455,9 @@ def _child(argv):
     if kind == "check":
         figures = count_mismatches(float(argv[1]))
     else:
-        figures = measure_fast_trial(float(argv[1])) if kind == "fast" else measure_trial(kind, float(argv[1]))
+        rig = argv[2] if len(argv) > 2 else "default"
+        figures = measure_fast_trial(float(argv[1]), rig=rig) if kind == "fast" else \
+            measure_trial(kind, float(argv[1]), rig=rig)
     print(json.dumps(figures), flush=True)
 
 
