@@ -64,7 +64,7 @@ class CpuVisionPath:
     def observe(self, events, t_end_us, seen_deg=None):
         """Queue the millisecond's events and run the host's update at host time ``t_end_us``."""
         if len(events):
-            self._pending = np.concatenate([self._pending, events]) if len(self._pending) else events
+            self._pending = _joined(self._pending, events) if len(self._pending) else events
         data_time_us = int(t_end_us) - self.usb_latency_us
         # the estimator takes the events with t < t_now_us (models.vision.hough_cpu)
         n_arrived = int(np.searchsorted(self._pending["t"], data_time_us, side="left"))
@@ -113,6 +113,16 @@ class CpuVisionPath:
         rate_hz = self._updates / (self._t_end_us * 1e-6) if self._t_end_us else float("nan")
         return {"event_to_vision_ms": mean_us / 1000.0, "vision_processing_ms": self.processing_us / 1000.0,
                 "vision_update_rate_hz": rate_hz, "events_delivered": self._delivered}
+
+
+def _joined(first, second):
+    """``numpy.concatenate([first, second])`` of two event arrays (a new array, the same bytes);
+    two C-contiguous arrays of one structured dtype are joined as bytes (NumPy's concatenate
+    works out the promotion of structured dtypes in Python, tens of µs a call)."""
+    if (first.dtype == second.dtype and first.dtype.names is not None and first.flags.c_contiguous
+            and second.flags.c_contiguous):
+        return np.concatenate([first.view(np.uint8), second.view(np.uint8)]).view(first.dtype)
+    return np.concatenate([first, second])
 
 
 class SpikingVisionPath:
