@@ -217,3 +217,25 @@ def test_the_grid_tick_with_the_project_camera_and_compiled_vision_equals_the_ge
     _diagnostics_equal(grid.diagnostics, general.diagnostics)
     assert np.sum(grid.diagnostics["events_on_horizon_per_step"]) > 1000
     assert np.isfinite(grid.estimate_deg).sum() > 200  # the vision estimated
+
+
+def test_the_cpu_paths_joined_events_equal_numpys_concatenate():
+    """The CPU path's join of its pending events and a millisecond's: the bytes of
+    ``numpy.concatenate`` for contiguous arrays, views, strided and empty arrays, other dtypes."""
+    from models.loop.paths import _joined
+    from plant.events import make_events
+
+    rng = np.random.default_rng(7)
+    n = 500
+    events = make_events(rng.integers(0, 240, n), rng.integers(0, 180, n), np.sort(rng.integers(0, 10**6, n)),
+                         rng.integers(0, 2, n))
+    plain = np.zeros(7, dtype=[("t", "<i8"), ("x", "<i4")])
+    pairs = [(events[:300], events[300:]), (events[17:], events[:0]), (events[:0], events[5:9]),
+             (events[::3], events[1::2]), (plain, plain[2:])]
+    for first, second in pairs:
+        expected = np.concatenate([first, second])
+        joined = _joined(first, second)
+        assert joined.dtype == expected.dtype and joined.shape == expected.shape
+        assert joined.tobytes() == expected.tobytes()
+        assert joined.flags.c_contiguous and joined.flags.writeable
+        assert not np.shares_memory(joined, first) and not np.shares_memory(joined, second)
