@@ -35,7 +35,7 @@ from models.vision import hough_geometry as geometry
 from models.vision.hough_readout import check_events, run_recording
 from models.vision.hough_snn import HoughNetworkError, SpikingHoughNetwork
 from models.vision.input_queue import F_T0_US, FEED_OK, feed_parameters, queue_events
-from plant.angles import wrap_axial
+from plant.angles import wrap_axial_float
 
 # the engine's names (FastEngineError, compile_network, CompiledNetwork, NetworkExecutor, MODE_SCAN,
 # MODE_FUSED, numpy_sum) stay importable from here; they are documented in their own modules
@@ -339,10 +339,13 @@ _NO_SAMPLES = np.float64(0.0).tobytes()
 
 def doubled_angle_mean_of_sums(sum_sin, sum_cos, count):
     """:func:`models.vision.hough_geometry.doubled_angle_mean` from the NumPy sums of the doubled angles'
-    sines and cosines over ``count`` samples: the same operations, the same value (°)."""
+    sines and cosines over ``count`` samples: the same operations, the same value (°).
+
+    The wrap is :func:`plant.angles.wrap_axial`'s arithmetic on the NumPy scalar (the same
+    operations as on its 0-d array, without building one)."""
     mean_sin = np.float64(sum_sin) / np.intp(count)
     mean_cos = np.float64(sum_cos) / np.intp(count)
-    return float(wrap_axial(0.5 * np.rad2deg(np.arctan2(mean_sin, mean_cos))))
+    return float(wrap_axial_float(0.5 * np.rad2deg(np.arctan2(mean_sin, mean_cos))))
 
 
 def brian2_layer_spikes(snn, layer):
