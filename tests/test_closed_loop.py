@@ -371,3 +371,15 @@ def test_rmse_says_its_modulo_and_the_360_degree_one_counts_the_slips():
     assert isinstance(d["slips_180"], int) and d["rmse_deg_360"] == m.rmse_deg_360
     m360 = tracking_metrics(t, drone, disk, modulo_deg=360.0, window_s=5.0, max_shift_s=0.0)
     assert m360.rmse_deg == m360.rmse_deg_360 == pytest.approx(m.rmse_deg_360)
+
+
+def test_the_plant_samples_of_a_tick_hold_each_time_once():
+    """A tick whose command changes inside it steps the plant in two pieces, and each piece returns
+    its start sample: the samples handed on (to the encoder path's window) keep each time once."""
+    from models.loop.runner import _Loop
+
+    pieces = [(np.array([0.010, 0.0105, 0.0107]), np.array([1.0, 2.0, 3.0])),   # start sample, then on
+              (np.array([0.0107, 0.011]), np.array([3.0, 4.0]))]                 # starts where the first ended
+    t_s, roll_deg = _Loop._samples_after(pieces, 10_000)
+    np.testing.assert_array_equal(t_s, [0.0105, 0.0107, 0.011])
+    np.testing.assert_array_equal(roll_deg, [2.0, 3.0, 4.0])

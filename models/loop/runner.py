@@ -417,11 +417,13 @@ class _Loop:
 
     @staticmethod
     def _samples_after(pieces, t_us):
-        """The plant's samples in (t_us, t_end]: the pieces joined, a start sample dropped."""
+        """The plant's samples in (t_us, t_end]: the pieces joined, each time once (start samples dropped)."""
         # (concatenate gives a new array: no second copy where it is float64 already)
         t_cat = np.concatenate([np.atleast_1d(ts) for ts, _ in pieces]).astype(float, copy=False)
         r_cat = np.concatenate([np.atleast_1d(rs) for _, rs in pieces]).astype(float, copy=False)
         later = t_cat > t_us * 1e-6 + 1e-9  # drop a start sample if the plant returns one
+        # each piece after the first starts with the previous piece's end sample: one of them only
+        later[1:] &= np.diff(t_cat) > 1e-9
         return t_cat[later], r_cat[later]
 
     def _camera_samples(self, t_us, t_end_us, drone_deg, samples):
