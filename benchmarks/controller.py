@@ -93,9 +93,10 @@ def _table_i():
 
 
 def _pd_loop_cpu_s(measurement, duration_s=5.0):
-    """CPU time (s) of ``duration_s`` of :func:`models.control.controller_cpu.run_pd_loop` (set points
+    """CPU time (s) of ``duration_s`` of :func:`models.loop.pd_loop.run_pd_loop` (set points
     0°, +20°, −20°, with the paper's extra mass) measuring the roll by ``measurement``."""
-    from models.control.controller_cpu import SetPoints, run_pd_loop
+    from models.control.controller_cpu import SetPoints
+    from models.loop.pd_loop import run_pd_loop
     from plant.rig import PAPER_EXTRA_MASS_KG
 
     plan = SetPoints([0.0, 1.0, 2.5], [0.0, 20.0, -20.0])

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from models.control.controller_cpu import run_pd_loop
+from models.loop.pd_loop import run_pd_loop
 from plant.disk import ConstantSpeedDisk
 from plant.dualcopter import DualCopter
 

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from models.control.controller_cpu import CPU_VISION_GAINS, LOIHI_VISION_GAINS, CpuPD, SetPoints, run_pd_loop
+from models.control.controller_cpu import CPU_VISION_GAINS, LOIHI_VISION_GAINS, CpuPD, SetPoints
+from models.loop.pd_loop import run_pd_loop
 from plant.disk import HandTurnsDisk
 from plant.errors import ParameterError
 

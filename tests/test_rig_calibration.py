@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from models.control.controller_cpu import CpuPD, SetPoints, run_pd_loop
+from models.control.controller_cpu import CpuPD, SetPoints
+from models.loop.pd_loop import run_pd_loop
 from plant.disk import ConstantSpeedDisk
 from plant.dualcopter import measure_command_step_delay
 from plant.rig import PAPER_EXTRA_MASS_KG, RigParameters

@@ -30,7 +30,7 @@ separate``): the same trial function, one trial per set point with no lead-in.
 Encoder feedback, no vision: both controllers see the same measurements, those of
 :class:`models.loop.closed_loop.EncoderFeedbackPath` (the drone's encoder read at 20 kHz, the error
 ``set point − reading`` and minus the least-squares slope of the readings over 10 ms); the CPU PD
-through :func:`models.control.controller_cpu.run_pd_loop`, the spiking PD through
+through :func:`models.loop.pd_loop.run_pd_loop`, the spiking PD through
 :func:`run_snn_trial`; gains K_P 3000, K_D 900 [chosen: the paper's CPU loop gains; the encoder
 experiment's are not stated].
 """
@@ -174,7 +174,7 @@ def schedule(set_points_deg, segment_s, lead_in_s=0.0):
 
 
 def run_cpu_trial(extra_mass_kg, set_points_deg=SET_POINTS_DEG, segment_s=SEGMENT_S, seed=0, lead_in_s=0.0):
-    """The CPU PD (:data:`GAINS`) through :func:`models.control.controller_cpu.run_pd_loop`.
+    """The CPU PD (:data:`GAINS`) through :func:`models.loop.pd_loop.run_pd_loop`.
 
     The schedule is 0° for ``lead_in_s``, then each of ``set_points_deg`` for ``segment_s``.
 
@@ -182,7 +182,8 @@ def run_cpu_trial(extra_mass_kg, set_points_deg=SET_POINTS_DEG, segment_s=SEGMEN
     -------
     Trace
     """
-    from models.control.controller_cpu import CpuPD, run_pd_loop
+    from models.control.controller_cpu import CpuPD
+    from models.loop.pd_loop import run_pd_loop
 
     plan, duration = schedule(set_points_deg, segment_s, lead_in_s)
     start = time.perf_counter()
@@ -210,7 +211,7 @@ def run_snn_trial(extra_mass_kg, set_points_deg=SET_POINTS_DEG, segment_s=SEGMEN
 
     At each command tick the host reads the command neuron that fired (decoded by Eq. 1), holds
     it on the drone for one period, gives the encoder's readings of the period to the
-    :class:`models.loop.closed_loop.EncoderFeedbackPath` (as :func:`models.control.controller_cpu.run_pd_loop`
+    :class:`models.loop.closed_loop.EncoderFeedbackPath` (as :func:`models.loop.pd_loop.run_pd_loop`
     does for the CPU PD) and sets its error and rate as the inputs of the next period.
     ``engine`` (:data:`ENGINES`) runs the network on the compiled kernel or on Brian2 (call
     :func:`models.brian_setup.configure_brian` first); ``controller``, when given, is a built

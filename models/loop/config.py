@@ -67,7 +67,7 @@ CPU_HOST_LATENCY_S = round(CPU_EVENT_TO_ESTIMATE_S - USB_LATENCY_S - 0.5e-3 - CP
 
 #: Window of the least-squares slope of the 20 kHz encoder readings that gives the error's rate on
 #: the encoder path: :data:`models.control.controller_cpu.RATE_WINDOW_S` (10 ms, chosen there), the
-#: measurement of :func:`models.control.controller_cpu.run_pd_loop`.
+#: measurement of :func:`models.loop.pd_loop.run_pd_loop`.
 ENCODER_RATE_WINDOW_S = RATE_WINDOW_S
 
 #: Span of the finite difference of the smoothed spiking estimate that gives the error's rate on

@@ -313,7 +313,7 @@ class EncoderFeedbackPath:
     The encoder is read at every plant sub-step (20 kHz, the AMT22's SPI limit); the error's rate
     is minus the least-squares slope of the readings over the last :data:`ENCODER_RATE_WINDOW_S`
     (plus the reference's own rate, zero for a set point), as in
-    :func:`models.control.controller_cpu.run_pd_loop`, which measures through this path. The
+    :func:`models.loop.pd_loop.run_pd_loop`, which measures through this path. The
     readings, their window and its slope are kept by one compiled call per period
     (:func:`models.loop.encoder_window.observe_window`, which reads the project's
     :class:`plant.encoders.Encoder` itself; another encoder is read here, by its ``read``).
