@@ -18,7 +18,8 @@ import pytest
 
 from horizon_events import constant_speed, rotating_horizon_events
 from models.vision.hough_cpu import CpuHoughEstimator, CpuHoughError, CpuHoughParameters, cpu_estimator, run_cpu_estimator
-from models.vision.hough_cpu_compiled import CompiledCpuHoughEstimator, _angle_bins, _exact_inverse
+from models.vision.hough_cpu_compiled import CompiledCpuHoughEstimator
+from models.vision.hough_cpu_votes import angle_bins, exact_inverse
 
 NUMPY = CpuHoughParameters(engine="numpy")
 #: Largest difference allowed between the engines' angles and rates (deg, deg/s): rounding only.
@@ -55,17 +56,17 @@ def test_every_pixel_votes_into_numpys_bins(r_step_px):
     params = CpuHoughParameters(r_step_px=r_step_px)
     reference = CpuHoughEstimator(240, 180, replace(params, engine="numpy"))
     compiled = CompiledCpuHoughEstimator(240, 180, params)
-    assert (_exact_inverse(r_step_px) != 0) == (r_step_px == 2.0)
+    assert (exact_inverse(r_step_px) != 0) == (r_step_px == 2.0)
     pixels = np.arange(240 * 180)
     expected = reference._table_rows(pixels) - (np.arange(len(reference.theta_deg)) * reference.n_r)[None, :]
     dx = (pixels % 240 - (240 - 1) / 2.0).astype(np.float32)
     dy = (pixels // 240 - (180 - 1) / 2.0).astype(np.float32)
     r_max, r_step = np.float32(compiled.r_max_px), np.float32(r_step_px)
-    got = np.empty(len(pixels), dtype=np.int32)
+    got = np.empty((2, len(pixels)), dtype=np.int32)
     for k in range(len(compiled.theta_deg)):
-        _angle_bins(len(pixels), dx, dy, compiled._sin32[k], compiled._cos32[k], r_max, r_step,
-                    np.float32(_exact_inverse(r_step_px)), got)
-        assert np.array_equal(got, expected[:, k]), k
+        angle_bins(len(pixels), dx, dy, compiled._sin32[k], compiled._cos32[k], r_max, r_step,
+                   np.float32(exact_inverse(r_step_px)), got, k % 2)
+        assert np.array_equal(got[k % 2], expected[:, k]), k
 
 
 @pytest.mark.parametrize("speed,angle0", [(300.0, 30.0), (-300.0, 150.0), (1200.0, -120.0), (-2500.0, 10.0)])
@@ -132,7 +133,7 @@ def test_update_by_update_with_irregular_periods_and_growing_buffers():
         assert np.isnan(reference.measured_axial_deg) == np.isnan(compiled.measured_axial_deg)
         fused += reference.fresh
     assert fused > 20
-    assert len(compiled._ev_x) > 4096  # the burst made the event buffer grow
+    assert len(compiled._events[0]) > 4096  # the burst made the event buffer grow
 
 
 def test_errors_are_numpys():
