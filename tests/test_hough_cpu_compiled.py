@@ -154,3 +154,67 @@ def test_other_parameters_are_honoured():
     events, _, _ = rotating_horizon_events(constant_speed(-600.0, 70.0), 0.05, noise_rate_hz=20_000, seed=6)
     assert_same_trace(run_cpu_estimator(events, 240, 180, replace(params, engine="numpy")),
                       run_cpu_estimator(events, 240, 180, params))
+
+
+def test_count_pixels_lists_every_distinct_pixel_once():
+    """The distinct-pixel lists against np.unique: the pixels with one event first, then the others
+    with their counts; the float32 offsets NumPy's table uses; the count array left all zero."""
+    from models.vision.hough_cpu_votes import count_pixels
+
+    rng = np.random.default_rng(8)
+    xs = rng.integers(0, 240, 3000).astype(np.int32)
+    ys = rng.integers(0, 180, 3000).astype(np.int32)
+    xs[:400], ys[:400] = xs[400:800], ys[400:800]  # repeated pixels
+    shift = 8  # rows of 256 >= 240 columns
+    delta = np.zeros(180 << shift, dtype=np.int32)
+    touched = np.zeros(3001, dtype=np.int64)
+    dx, dy, count = np.zeros(3001, np.float32), np.zeros(3001, np.float32), np.zeros(3001, np.int32)
+    lo, hi = 100, 2900
+    n, n_single = count_pixels(xs, ys, lo, hi, shift, 119.5, 89.5, delta, touched, dx, dy, count)
+    pixels, counts = np.unique(ys[lo:hi].astype(np.int64) * 240 + xs[lo:hi], return_counts=True)
+    assert n == len(pixels) and n_single == np.count_nonzero(counts == 1) and 0 < n_single < n
+    assert not delta.any()
+    got = {(float(a), float(b)): 1 for a, b in zip(dx[:n_single], dy[:n_single])}
+    got.update({(float(a), float(b)): int(c) for a, b, c in zip(dx[n_single:n], dy[n_single:n], count[n_single:n])})
+    expected = {(float(np.float32(p % 240 - 119.5)), float(np.float32(p // 240 - 89.5))): int(c)
+                for p, c in zip(pixels, counts)}
+    assert got == expected
+
+
+def test_repeated_pixels_and_hot_pixels():
+    """Updates where many pixels have several events (each event repeated 1 to 4 times, and a few
+    hot pixels firing all the time): the counted votes are NumPy's."""
+    events, _, _ = rotating_horizon_events(constant_speed(700.0, -40.0), 0.05, noise_rate_hz=10_000, seed=9)
+    rng = np.random.default_rng(10)
+    events = np.repeat(events, rng.integers(1, 5, len(events)))
+    hot = np.zeros(4000, dtype=events.dtype)
+    hot["x"], hot["y"] = rng.choice([3, 100, 200], 4000), rng.choice([7, 90], 4000)
+    hot["t"], hot["p"] = np.sort(rng.integers(0, 50_000, 4000)), 1
+    events = np.sort(np.concatenate([events, hot]), order="t", kind="stable")
+    assert_same_trace(run_cpu_estimator(events, 240, 180, NUMPY), run_cpu_estimator(events, 240, 180))
+
+
+def test_an_update_with_more_distinct_pixels_than_the_first_lists():
+    """One update with noise over the whole sensor (more distinct pixels than the lists first
+    hold): the lists grow and the votes stay NumPy's; an empty update and one long after the
+    window follow."""
+    rng = np.random.default_rng(11)
+    noise = np.zeros(30_000, dtype=[("x", "i2"), ("y", "i2"), ("t", "i8"), ("p", "i1")])
+    noise["x"], noise["y"], noise["p"] = rng.integers(0, 240, 30_000), rng.integers(0, 180, 30_000), 1
+    line, _, _ = rotating_horizon_events(constant_speed(300.0, 60.0), 0.01, noise_rate_hz=0, seed=12)
+    reference, compiled = CpuHoughEstimator(240, 180, NUMPY), CompiledCpuHoughEstimator(240, 180)
+    for chunk, t in ((line[line["t"] < 5000], 5000), (noise, 6000), (line[:0], 7000), (line[line["t"] >= 5000], 20_000)):
+        assert reference.update(chunk, t) == compiled.update(chunk, t)
+        assert reference.peak_votes == compiled.peak_votes and reference.fresh == compiled.fresh
+    assert len(compiled._pixels[0]) > 4096  # the distinct-pixel lists grew
+    assert reference.peak_votes > 0
+
+
+def test_run_checks_the_coordinates_before_any_update():
+    compiled = CompiledCpuHoughEstimator(40, 30)
+    events = np.zeros(3, dtype=[("x", "i2"), ("y", "i2"), ("t", "i8"), ("p", "i1")])
+    events["t"] = [500, 1500, 2500]
+    events["y"][2] = 30
+    with pytest.raises(CpuHoughError, match=r"got x in \[0, 0\], y in \[0, 30\]"):
+        compiled.run(events, np.array([1000, 2000, 3000]), np.array([0, 1, 2, 3]))
+    assert not compiled._s.any()  # nothing happened: the first update's event was not counted

@@ -73,46 +73,47 @@ _wrap_axial = njit(nogil=True)(wrap_axial_float)
 
 
 @njit(cache=True, nogil=True)
-def _near_line(angle, r_px, ev_dx, ev_dy, first, last, near, along, band):
-    """For the window's events ``first:last``: ``near`` = 1.0 where an event lies within ``band``
-    of the line (NumPy's float64 distance, the same bits), else 0.0; ``along`` = its position
-    along the line (+d). A loop without a branch, which the compiler vectorises."""
-    a = angle * (math.pi / 180.0)
-    s, c = math.sin(a), math.cos(a)
+def _near_line(s, c, r_px, ev_dx, ev_dy, first, last, near, band):
+    """``near`` = 1 for the window's events ``first:last`` within ``band`` of the line
+    (``sin``, ``cos`` of its angle ``s``, ``c``; NumPy's float64 distance, the same bits), else 0.
+    A loop without a branch, which the compiler vectorises."""
     for e in range(first, last):
-        near[e] = 1.0 if abs(ev_dx[e] * s + ev_dy[e] * c - r_px) <= band else 0.0
-        along[e] = ev_dx[e] * c - ev_dy[e] * s
+        near[e] = abs(np.float64(ev_dx[e]) * s + np.float64(ev_dy[e]) * c - r_px) <= band
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc", "nsz"})
-def _pearson(near, along, q, first, last):
-    """Pearson's r of ``along`` and ``q`` over the events ``first:last`` where ``near`` is 1.0
-    (0 with fewer than 3, or where either is constant over them, as NumPy's ``std == 0``).
+def _pearson(s, c, ev_dx, ev_dy, ev_p, first, last, near):
+    """Pearson's r of the position along the line (+d) and the polarity (±1) of the events
+    ``first:last`` where ``near`` is 1 (0 with fewer than 3, or where either is constant over
+    them, as NumPy's ``std == 0``).
 
     Sums of ``near × value`` (a term of an event far from the line is a zero, which changes no
     sum), in the order the compiler vectorises (``reassoc``): the sums' last bits are not
     NumPy's pairwise ones; the all-equal tests are exact (sums of non-negative terms)."""
     n, sum_a, sum_q = 0.0, 0.0, 0.0
     for e in range(first, last):
-        n += near[e]
-        sum_a += near[e] * along[e]
-        sum_q += near[e] * q[e]
+        m = np.float64(near[e])
+        n += m
+        sum_a += m * (np.float64(ev_dx[e]) * c - np.float64(ev_dy[e]) * s)
+        sum_q += m * (2.0 * ev_p[e] - 1.0)
     if n < 3:
         return 0.0
     f = first
-    while near[f] == 0.0:
+    while near[f] == 0:
         f += 1
-    a0, q0 = along[f], q[f]
+    a0, q0 = np.float64(ev_dx[f]) * c - np.float64(ev_dy[f]) * s, 2.0 * ev_p[f] - 1.0
     mean_a, mean_q = sum_a / n, sum_q / n
     off_a, off_q, saa, sqq, saq = 0.0, 0.0, 0.0, 0.0, 0.0
     for e in range(first, last):
-        da = along[e] - mean_a
-        dq = q[e] - mean_q
-        off_a += near[e] * abs(along[e] - a0)
-        off_q += near[e] * abs(q[e] - q0)
-        saa += near[e] * (da * da)
-        sqq += near[e] * (dq * dq)
-        saq += near[e] * (da * dq)
+        m = np.float64(near[e])
+        along = np.float64(ev_dx[e]) * c - np.float64(ev_dy[e]) * s
+        q = 2.0 * ev_p[e] - 1.0
+        da, dq = along - mean_a, q - mean_q
+        off_a += m * abs(along - a0)
+        off_q += m * abs(q - q0)
+        saa += m * (da * da)
+        sqq += m * (dq * dq)
+        saq += m * (da * dq)
     if off_a == 0.0 or off_q == 0.0:
         return 0.0
     inv = 1.0 / (n - 1)
@@ -174,7 +175,7 @@ def _turning_rate(t_now, s, x, hist_t, hist_a, ip):
 
 
 @njit(cache=True, nogil=True)
-def _fuse(angle, r_peak, t_now, s, x, ev_dx, ev_dy, ev_q, first, near, along, hist_t, hist_a, ip, fp):
+def _fuse(angle, r_peak, t_now, s, x, ev_dx, ev_dy, ev_p, first, near, hist_t, hist_a, ip, fp):
     """models.vision.hough_cpu.CpuHoughEstimator._fuse (its correlation computed where it is used)."""
     if s[S_INITIALISED] == 0:
         _kalman_reset(x, angle, fp)
@@ -197,8 +198,10 @@ def _fuse(angle, r_peak, t_now, s, x, ev_dx, ev_dy, ev_q, first, near, along, hi
     turning = _turning_rate(t_now, s, x, hist_t, hist_a, ip)
     if not (abs(turning) >= fp[Q_SIDE_MIN_RATE] and turning * x[X_RATE] > 0):
         return  # not sure of the turning: the correlation is not used
-    _near_line(angle, r_peak, ev_dx, ev_dy, first, s[S_EVENT_END], near, along, fp[Q_BAND])
-    correlation = _pearson(near, along, ev_q, first, s[S_EVENT_END])
+    a = angle * (math.pi / 180.0)
+    sin_a, cos_a = math.sin(a), math.cos(a)
+    _near_line(sin_a, cos_a, r_peak, ev_dx, ev_dy, first, s[S_EVENT_END], near, fp[Q_BAND])
+    correlation = _pearson(sin_a, cos_a, ev_dx, ev_dy, ev_p, first, s[S_EVENT_END], near)
     if abs(correlation) >= fp[Q_SIDE_MIN_CORR]:
         implied = angle if correlation * turning > 0 else angle + 180.0
         agrees = abs(_wrap_full(implied - x[X_ANGLE])) < 90.0
@@ -248,7 +251,7 @@ def _outside(xs, ys, lo, hi, ip):
 
 @njit(cache=True, nogil=True)
 def _update(xs, ys, ps, lo, hi, t_now, s, x, acc, profile, hist, leaving, sin32, cos32, delta, touched, pixel_dx,
-            pixel_dy, pixel_count, pixel_bin, chunk_t, chunk_start, ev_dx, ev_dy, ev_q, near, along, hist_t, hist_a, ip,
+            pixel_dy, pixel_count, pixel_bin, chunk_t, chunk_start, ev_dx, ev_dy, ev_p, near, hist_t, hist_a, ip,
             fp):
     """One update with the events ``lo:hi`` (models.vision.hough_cpu.CpuHoughEstimator.update);
     the buffers must have room (_room)."""
@@ -272,21 +275,21 @@ def _update(xs, ys, ps, lo, hi, t_now, s, x, acc, profile, hist, leaving, sin32,
                        n_leaving, profile, sin32, cos32, np.float32(fp[Q_R_MAX]), np.float32(fp[Q_R_STEP]),
                        np.float32(fp[Q_INVERSE_STEP]))
     # the new chunk's events into the window's buffer (compacted to its start when needed), as
-    # NumPy's float64 offsets from the centre and polarities
+    # NumPy's float32 offsets from the centre and polarities
     if s[S_EVENT_END] + n_new > ev_dx.shape[0]:
         first = chunk_start[s[S_CHUNK_HEAD]] if s[S_CHUNK_COUNT] else s[S_EVENT_END]
         live = s[S_EVENT_END] - first
         for e in range(live):
-            ev_dx[e], ev_dy[e], ev_q[e] = ev_dx[first + e], ev_dy[first + e], ev_q[first + e]
+            ev_dx[e], ev_dy[e], ev_p[e] = ev_dx[first + e], ev_dy[first + e], ev_p[first + e]
         for c in range(s[S_CHUNK_COUNT]):
             chunk_start[(s[S_CHUNK_HEAD] + c) % ccap] -= first
         s[S_EVENT_END] = live
     end = s[S_EVENT_END]
     cx32, cy32 = np.float32(cx), np.float32(cy)
     for e in range(n_new):
-        ev_dx[end + e] = np.float64(np.float32(xs[lo + e]) - cx32)
-        ev_dy[end + e] = np.float64(np.float32(ys[lo + e]) - cy32)
-        ev_q[end + e] = 2.0 * ps[lo + e] - 1.0
+        ev_dx[end + e] = np.float32(xs[lo + e]) - cx32
+        ev_dy[end + e] = np.float32(ys[lo + e]) - cy32
+        ev_p[end + e] = ps[lo + e]
     chunk_t[tail], chunk_start[tail] = t_now, end
     s[S_CHUNK_COUNT] += 1
     s[S_EVENT_END] = end + n_new
@@ -300,7 +303,7 @@ def _update(xs, ys, ps, lo, hi, t_now, s, x, acc, profile, hist, leaving, sin32,
         _kalman_predict(x, (t_now - s[S_T_LAST]) * 1e-6, fp)
     s[S_HAS_T_LAST], s[S_T_LAST] = 1, t_now
     if found:
-        _fuse(angle, r_peak, t_now, s, x, ev_dx, ev_dy, ev_q, chunk_start[s[S_CHUNK_HEAD]], near, along, hist_t, hist_a,
+        _fuse(angle, r_peak, t_now, s, x, ev_dx, ev_dy, ev_p, chunk_start[s[S_CHUNK_HEAD]], near, hist_t, hist_a,
               ip, fp)
     elif (s[S_INITIALISED] and s[S_HAS_T_MEAS] and t_now - s[S_T_MEAS] >= ip[P_STILL_US]
           and x[X_RATE] != 0.0):
@@ -313,7 +316,7 @@ def _update(xs, ys, ps, lo, hi, t_now, s, x, acc, profile, hist, leaving, sin32,
 @njit(cache=True, nogil=True)
 def _run(k0, xs, ys, ps, bounds, grid, angle_out, rate_out, fresh_out, measured_out, s, x, acc, profile, hist,
          leaving, sin32, cos32, delta, touched, pixel_dx, pixel_dy, pixel_count, pixel_bin, chunk_t, chunk_start, ev_dx,
-         ev_dy, ev_q, near, along, hist_t, hist_a, ip, fp):
+         ev_dy, ev_p, near, hist_t, hist_a, ip, fp):
     """Updates k0, k0 + 1, ... of a recording; returns (next update, DONE, the buffer to grow, or
     OUTSIDE where an event of the updates from k0 on lies outside the sensor: nothing changed)."""
     n = grid.shape[0]
@@ -325,7 +328,7 @@ def _run(k0, xs, ys, ps, bounds, grid, angle_out, rate_out, fresh_out, measured_
         if status != DONE:
             return k, status
         _update(xs, ys, ps, lo, hi, grid[k], s, x, acc, profile, hist, leaving, sin32, cos32, delta, touched, pixel_dx,
-                pixel_dy, pixel_count, pixel_bin, chunk_t, chunk_start, ev_dx, ev_dy, ev_q, near, along, hist_t, hist_a,
+                pixel_dy, pixel_count, pixel_bin, chunk_t, chunk_start, ev_dx, ev_dy, ev_p, near, hist_t, hist_a,
                 ip, fp)
         if s[S_INITIALISED]:
             angle_out[k], rate_out[k] = x[X_ANGLE], x[X_RATE]
@@ -509,8 +512,9 @@ def _pixel_buffers(capacity):
 
 
 def _event_buffers(capacity):
-    """The window's events (float64): (dx, dy, polarity ±1, near the line (1.0 or 0.0), position along it)."""
-    return tuple(np.zeros(capacity) for _ in range(5))
+    """The window's events: (dx, dy (float32), polarity, near the line (0 or 1))."""
+    return (np.zeros(capacity, dtype=np.float32), np.zeros(capacity, dtype=np.float32),
+            np.zeros(capacity, dtype=np.int8), np.zeros(capacity, dtype=np.uint8))
 
 
 def run_compiled_estimator(events, grid, bounds, width, height, params):
