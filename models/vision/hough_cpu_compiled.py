@@ -77,8 +77,9 @@ def _near_line(s, c, r_px, ev_dx, ev_dy, first, last, near, band):
     """``near`` = 1 for the window's events ``first:last`` within ``band`` of the line
     (``sin``, ``cos`` of its angle ``s``, ``c``; NumPy's float64 distance, the same bits), else 0.
     A loop without a branch, which the compiler vectorises."""
-    for e in range(first, last):
-        near[e] = abs(np.float64(ev_dx[e]) * s + np.float64(ev_dy[e]) * c - r_px) <= band
+    dx, dy, m = ev_dx[first:last], ev_dy[first:last], near[first:last]  # indices from 0: no wrap-around
+    for e in range(last - first):
+        m[e] = abs(np.float64(dx[e]) * s + np.float64(dy[e]) * c - r_px) <= band
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc", "nsz"})
@@ -90,24 +91,25 @@ def _pearson(s, c, ev_dx, ev_dy, ev_p, first, last, near):
     Sums of ``near × value`` (a term of an event far from the line is a zero, which changes no
     sum), in the order the compiler vectorises (``reassoc``): the sums' last bits are not
     NumPy's pairwise ones; the all-equal tests are exact (sums of non-negative terms)."""
+    dx, dy, p, near = ev_dx[first:last], ev_dy[first:last], ev_p[first:last], near[first:last]
     n, sum_a, sum_q = 0.0, 0.0, 0.0
-    for e in range(first, last):
+    for e in range(last - first):
         m = np.float64(near[e])
         n += m
-        sum_a += m * (np.float64(ev_dx[e]) * c - np.float64(ev_dy[e]) * s)
-        sum_q += m * (2.0 * ev_p[e] - 1.0)
+        sum_a += m * (np.float64(dx[e]) * c - np.float64(dy[e]) * s)
+        sum_q += m * (2.0 * p[e] - 1.0)
     if n < 3:
         return 0.0
-    f = first
+    f = 0
     while near[f] == 0:
         f += 1
-    a0, q0 = np.float64(ev_dx[f]) * c - np.float64(ev_dy[f]) * s, 2.0 * ev_p[f] - 1.0
+    a0, q0 = np.float64(dx[f]) * c - np.float64(dy[f]) * s, 2.0 * p[f] - 1.0
     mean_a, mean_q = sum_a / n, sum_q / n
     off_a, off_q, saa, sqq, saq = 0.0, 0.0, 0.0, 0.0, 0.0
-    for e in range(first, last):
+    for e in range(last - first):
         m = np.float64(near[e])
-        along = np.float64(ev_dx[e]) * c - np.float64(ev_dy[e]) * s
-        q = 2.0 * ev_p[e] - 1.0
+        along = np.float64(dx[e]) * c - np.float64(dy[e]) * s
+        q = 2.0 * p[e] - 1.0
         da, dq = along - mean_a, q - mean_q
         off_a += m * abs(along - a0)
         off_q += m * abs(q - q0)
@@ -243,9 +245,10 @@ def _room(n_new, t_now, s, chunk_t, chunk_start, ev_dx, hist_t, pixel_dx, ip):
 def _outside(xs, ys, lo, hi, ip):
     """Whether an event of ``lo:hi`` lies outside the sensor."""
     width, height = ip[P_WIDTH], ip[P_HEIGHT]
+    x, y = xs[lo:hi], ys[lo:hi]
     bad = False
-    for e in range(lo, hi):
-        bad |= (xs[e] < 0) | (xs[e] >= width) | (ys[e] < 0) | (ys[e] >= height)
+    for e in range(hi - lo):
+        bad |= (x[e] < 0) | (x[e] >= width) | (y[e] < 0) | (y[e] >= height)
     return bad
 
 
@@ -286,10 +289,12 @@ def _update(xs, ys, ps, lo, hi, t_now, s, x, acc, profile, hist, leaving, sin32,
         s[S_EVENT_END] = live
     end = s[S_EVENT_END]
     cx32, cy32 = np.float32(cx), np.float32(cy)
+    x_new, y_new, p_new = xs[lo:hi], ys[lo:hi], ps[lo:hi]
+    to_dx, to_dy, to_p = ev_dx[end:end + n_new], ev_dy[end:end + n_new], ev_p[end:end + n_new]
     for e in range(n_new):
-        ev_dx[end + e] = np.float32(xs[lo + e]) - cx32
-        ev_dy[end + e] = np.float32(ys[lo + e]) - cy32
-        ev_p[end + e] = ps[lo + e]
+        to_dx[e] = np.float32(x_new[e]) - cx32
+        to_dy[e] = np.float32(y_new[e]) - cy32
+        to_p[e] = p_new[e]
     chunk_t[tail], chunk_start[tail] = t_now, end
     s[S_CHUNK_COUNT] += 1
     s[S_EVENT_END] = end + n_new

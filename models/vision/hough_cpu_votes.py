@@ -57,9 +57,10 @@ def count_pixels(xs, ys, lo, hi, shift, cx, cy, delta, touched, pixel_dx, pixel_
     width: a pixel's column and row are a mask and a shift, no division) and is left all zero;
     ``touched`` is room for the pixels in the order of their first events plus one. Both loops
     are without a branch on the data (a pixel's first event is as likely as not)."""
+    x, y = xs[lo:hi], ys[lo:hi]  # indices from 0: no wrap-around
     n_touched = 0
-    for e in range(lo, hi):
-        pixel = (np.int64(ys[e]) << shift) | xs[e]
+    for e in range(hi - lo):
+        pixel = (np.int64(y[e]) << shift) | x[e]
         c = delta[pixel]
         touched[n_touched] = pixel
         n_touched += c == 0
@@ -71,7 +72,7 @@ def count_pixels(xs, ys, lo, hi, shift, cx, cy, delta, touched, pixel_dx, pixel_
         c = delta[pixel]
         delta[pixel] = 0
         single = c == 1
-        at = n_single if single else n_touched - 1 - n_multiple  # the others from the end
+        at = np.uint64(n_single if single else n_touched - 1 - n_multiple)  # the others from the end
         pixel_dx[at], pixel_dy[at] = np.float32((pixel & mask) - cx), np.float32((pixel >> shift) - cy)
         pixel_count[at] = c
         n_single += single
@@ -135,6 +136,7 @@ def vote_and_slide(n_pixels, n_single, pixel_dx, pixel_dy, pixel_count, pixel_bi
     slide = n_leaving > 0
     old = leaving[0] if slide else new_slot
     n_passes = n_theta // ANGLES_PER_PASS
+    counts, bins = pixel_count[n_single:n_pixels], pixel_bin[:, n_single:]  # the others' (indices from 0)
     for p in range(n_passes):
         k = ANGLES_PER_PASS * p
         for j in range(ANGLES_PER_PASS):
@@ -145,12 +147,12 @@ def vote_and_slide(n_pixels, n_single, pixel_dx, pixel_dy, pixel_count, pixel_bi
             hist[new_slot, k + 1, np.uint32(pixel_bin[1, t])] += 1
             hist[new_slot, k + 2, np.uint32(pixel_bin[2, t])] += 1
             hist[new_slot, k + 3, np.uint32(pixel_bin[3, t])] += 1
-        for t in range(n_single, n_pixels):
-            w = pixel_count[t]
-            hist[new_slot, k, np.uint32(pixel_bin[0, t])] += w
-            hist[new_slot, k + 1, np.uint32(pixel_bin[1, t])] += w
-            hist[new_slot, k + 2, np.uint32(pixel_bin[2, t])] += w
-            hist[new_slot, k + 3, np.uint32(pixel_bin[3, t])] += w
+        for t in range(n_pixels - n_single):
+            w = counts[t]
+            hist[new_slot, k, np.uint32(bins[0, t])] += w
+            hist[new_slot, k + 1, np.uint32(bins[1, t])] += w
+            hist[new_slot, k + 2, np.uint32(bins[2, t])] += w
+            hist[new_slot, k + 3, np.uint32(bins[3, t])] += w
         for j in range(ANGLES_PER_PASS):
             _slide_row(acc, hist, new_slot, old, slide, k + j, profile)
     for k in range(ANGLES_PER_PASS * n_passes, n_theta):  # the angles left over, one at a time
