@@ -6,6 +6,11 @@ window. It keeps up with the camera when its events per second exceed the camera
 (real-time factor ≤ 1) and one update takes less than its 1 ms period. Both engines
 (:attr:`models.vision.hough_cpu.CpuHoughParameters.engine`) are timed in the same sitting, the NumPy
 reference first; the compiled engine's goal is 10 M events/s, and its rows give the ratio.
+
+The compiled rows also give the votes per event (each update's distinct pixels times the 180
+angles, over its events: every one is an addition into a histogram row, the kernel's floor) and
+the CPU time per vote with everything included: events per second are at most one over their
+product.
 """
 
 import os
@@ -31,6 +36,16 @@ def _spread(times):
     return spread(times, 1e3, "ms")
 
 
+def _votes_per_event(events, end_us, n_theta=180, period_us=1000):
+    """Additions into the accumulator per event: each 1 ms update's distinct pixels × the angles."""
+    import numpy as np
+
+    bounds = np.searchsorted(events["t"], np.arange(0, end_us + 1, period_us))
+    pixels = events["y"].astype(np.int64) * 4096 + events["x"]
+    distinct = sum(len(np.unique(pixels[lo:hi])) for lo, hi in zip(bounds[:-1], bounds[1:]))
+    return n_theta * distinct / max(len(events), 1)
+
+
 def run(quick=False):
     """Time the CPU baseline on the simulated camera, both engines.
 
@@ -52,6 +67,7 @@ def run(quick=False):
         fast_cpu, _ = best_cpu_of(repeats + 2, lambda: run_cpu_estimator(events, 240, 180, None, 0, end_us))
         n_updates = len(run_cpu_estimator(events[:0], 240, 180, None, 0, end_us).t_us)
         camera_rate = len(events) / duration_s
+        votes = _votes_per_event(events, end_us)
         note = f"{len(events):,} events in {duration_s:g} s at {speed:g} °/s ({camera_rate:.3g} events/s)"
         rows.append({"name": f"hough_cpu events/s @{speed:g} deg/s (NumPy reference)", "value": len(events) / best,
                      "unit": "events/s", "goal": f">= {camera_rate:.3g}",
@@ -60,7 +76,9 @@ def run(quick=False):
                      "unit": "events/s", "goal": f">= {COMPILED_GOAL:.3g}",
                      "note": f"{note}, best of {repeats + 2} ({_spread(fast_times)}); "
                              f"{best / fast:.1f}x the NumPy reference of the row above (same sitting); in CPU time "
-                             f"{len(events) / fast_cpu:.3g} events/s; load average {os.getloadavg()[0]:.1f}"})
+                             f"{len(events) / fast_cpu:.3g} events/s; {votes:.0f} votes per event, "
+                             f"{1e9 * fast_cpu / (votes * len(events)):.2f} ns of CPU per vote (everything "
+                             f"included); load average {os.getloadavg()[0]:.1f}"})
         rows.append({"name": f"hough_cpu update time @{speed:g} deg/s (compiled)", "value": 1e3 * fast / n_updates,
                      "unit": "ms", "goal": "<= 1",
                      "note": f"mean wall time of one 1 ms update (3 ms window, 180 angles × 2 px bins); NumPy "
