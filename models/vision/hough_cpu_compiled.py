@@ -381,7 +381,7 @@ class CompiledCpuHoughEstimator:
         self._x = np.full(N_FLOAT_STATE, np.nan)
         self._acc = np.zeros((len(self.theta_deg), self.n_r), dtype=np.int32)
         self._pixels = _pixel_buffers(FIRST_CAPACITY)
-        chunks = -(-self.params.window_us // self.params.update_period_us) + 2
+        chunks = -(-self.params.window_us // self.params.update_period_us) + 1  # the window and the new one
         self._chunk_t = np.zeros(chunks, dtype=np.int64)
         self._chunk_start = np.zeros(chunks, dtype=np.int64)
         self._hist = np.zeros((chunks,) + self._acc.shape, dtype=np.int32)
