@@ -80,7 +80,7 @@ def count_pixels(xs, ys, lo, hi, shift, cx, cy, delta, touched, pixel_dx, pixel_
     return n_touched, n_single
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def angle_bins(n_pixels, pixel_dx, pixel_dy, sin_k, cos_k, r_max, r_step, inverse_step, out, row):
     """The distance bins of pixels' votes at one angle into ``out[row, :n_pixels]``: NumPy's
     float32 operations ``rint((dx·sin θ + dy·cos θ + r_max) / r_step)`` (``r_max`` exceeds every
@@ -156,7 +156,8 @@ def vote_and_slide(n_pixels, n_single, pixel_dx, pixel_dy, pixel_count, pixel_bi
         for j in range(ANGLES_PER_PASS):
             _slide_row(acc, hist, new_slot, old, slide, k + j, profile)
     for k in range(ANGLES_PER_PASS * n_passes, n_theta):  # the angles left over, one at a time
-        angle_bins(n_pixels, pixel_dx, pixel_dy, sin32[k], cos32[k], r_max, r_step, inverse_step, pixel_bin, 0)
+        angle_bins(n_pixels, pixel_dx, pixel_dy, sin32[k], cos32[k], r_max, r_step, inverse_step, pixel_bin,
+                   np.int64(0))  # not a literal: one compiled angle_bins
         for t in range(n_pixels):
             hist[new_slot, k, np.uint32(pixel_bin[0, t])] += pixel_count[t]
         _slide_row(acc, hist, new_slot, old, slide, k, profile)
