@@ -80,7 +80,7 @@ def count_pixels(xs, ys, lo, hi, shift, cx, cy, delta, touched, pixel_dx, pixel_
     return n_touched, n_single
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def angle_bins(n_pixels, pixel_dx, pixel_dy, sin_k, cos_k, r_max, r_step, inverse_step, out, row):
     """The distance bins of pixels' votes at one angle into ``out[row, :n_pixels]``: NumPy's
     float32 operations ``rint((dx·sin θ + dy·cos θ + r_max) / r_step)`` (``r_max`` exceeds every
