@@ -1,11 +1,11 @@
 """Sweeps: closed-loop trials per minute on 1 and 2 Dask workers, and where the rest goes.
 
 A small sweep of the spiking-vision loop (:data:`N_TRIALS` trials of :data:`TRIAL_S` s, disk
-speeds 600-1200 °/s, one seed each) runs through :func:`models.loop.trials.run_sweep` on a local Dask
+speeds 600-1200 °/s, one seed each) runs through :func:`models.loop.sweeps.run_sweep` on a local Dask
 cluster of 1 and then 2 worker processes, on the compiled vision kernel
 (``closed_loop_spec(..., engine="fast")``: runner ``models.engine.fast_vision:closed_loop_trial``), each
 time into a fresh folder (so every trial runs) and in a fresh process (as a user starts a
-sweep: imports, the warm-up of :func:`models.loop.trials.warm_up`, the cluster's start and the
+sweep: imports, the warm-up of :func:`models.loop.sweeps.warm_up`, the cluster's start and the
 workers' start included). Trials per minute = trials / wall time of the whole sweep.
 
 The reference, measured in the same sitting: 2 workers started as before the warm-up existed
@@ -55,17 +55,17 @@ def _specs(n_trials, trial_s):
 def measure(workers, n_trials=N_TRIALS, trial_s=TRIAL_S, previous_start=False):
     """A fresh sweep on ``workers`` Dask workers in this process: a dict of its parts (s).
 
-    ``previous_start``: workers spawned, no warm-up (the start-up before :func:`models.loop.trials.warm_up`).
-    Keys: ``imports`` (this module's imports of the project), ``warm_up`` (:func:`models.loop.trials.warm_up`),
-    ``sweep`` (all of :func:`models.loop.trials.run_sweep`, the warm-up included) and ``loops`` (each
+    ``previous_start``: workers spawned, no warm-up (the start-up before :func:`models.loop.sweeps.warm_up`).
+    Keys: ``imports`` (this module's imports of the project), ``warm_up`` (:func:`models.loop.sweeps.warm_up`),
+    ``sweep`` (all of :func:`models.loop.sweeps.run_sweep`, the warm-up included) and ``loops`` (each
     trial's own closed-loop wall time, from its summary).
     """
     start = time.perf_counter()
-    import models.loop.trials as trials
+    import models.loop.sweeps as sweeps
     from models.engine import fast_vision  # noqa: F401  (what a sweep's process imports for its runner)
 
     parts = {"imports": time.perf_counter() - start, "warm_up": 0.0}
-    warm_up = trials.warm_up
+    warm_up = sweeps.warm_up
 
     def timed_warm_up(specs):
         begin = time.perf_counter()
@@ -73,13 +73,13 @@ def measure(workers, n_trials=N_TRIALS, trial_s=TRIAL_S, previous_start=False):
         parts["warm_up"] += time.perf_counter() - begin
         return done
 
-    trials.warm_up = timed_warm_up
+    sweeps.warm_up = timed_warm_up
     if previous_start:
-        trials.WORKER_START_METHOD = "spawn"
+        sweeps.WORKER_START_METHOD = "spawn"
     specs = _specs(n_trials, trial_s)
     with tempfile.TemporaryDirectory() as out:
         begin = time.perf_counter()
-        results = trials.run_sweep(specs, out, workers=workers, progress=False)
+        results = sweeps.run_sweep(specs, out, workers=workers, progress=False)
         parts["sweep"] = time.perf_counter() - begin
     parts["loops"] = [float(r["summary"]["wall_s"]) for r in results]
     return parts

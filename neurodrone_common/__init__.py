@@ -1,4 +1,6 @@
-"""Helpers every package of the project shares: one atomic file writer, one command-line parser.
+"""Helpers every package of the project shares: one atomic file writer, one command-line parser,
+NumPy's pairwise summation compiled (:mod:`neurodrone_common.pairwise_sum`, imported where used: it
+compiles with Numba).
 
 This package imports nothing of the project (no ``plant``, ``models`` or ``loihi_constraints``),
 so that each of those may use it, the checker included, which must not import the rig or the

@@ -12,7 +12,8 @@ import pytest
 
 from models.loop import compile_ahead
 from models.loop.closed_loop import ClosedLoopConfig, DiskSpec
-from models.loop.trials import WARM_UP_S, closed_loop_spec, warm_up
+from models.loop.sweeps import WARM_UP_S, warm_up
+from models.loop.trials import closed_loop_spec
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux") or compile_ahead.usable_cores() < 2,
                                 reason="the helper forks, and only where there are two cores")

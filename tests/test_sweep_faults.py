@@ -11,7 +11,8 @@ import time
 
 import pytest
 
-from models.loop.trials import SweepLockedError, TrialSpec, folder_lock, load_result, result_path, run_sweep
+from models.loop.sweeps import run_sweep
+from models.loop.trials import SweepLockedError, TrialSpec, folder_lock, load_result, result_path
 from test_trials import _env, _standin_specs
 
 
@@ -21,7 +22,8 @@ def _sweep_script(tmp_path, specs, out, workers):
     script = tmp_path / "sweep.py"
     script.write_text(textwrap.dedent(f"""
         import json, sys
-        from models.loop.trials import TrialSpec, run_sweep
+        from models.loop.sweeps import run_sweep
+        from models.loop.trials import TrialSpec
         if __name__ == "__main__":  # Dask's worker processes import this file again
             specs = [TrialSpec(**d) for d in json.load(open({str(spec_file)!r}))]
             try:

@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 
 from models.loop.closed_loop import ClosedLoopConfig, DiskSpec
-from models.loop.trials import (TrialError, TrialSpec, closed_loop_spec, execute_trial, load_result, result_path,
-                           run_sweep)
+from models.loop.sweeps import run_sweep
+from models.loop.trials import TrialError, TrialSpec, closed_loop_spec, execute_trial, load_result, result_path
 
 TESTS_DIR = Path(__file__).resolve().parent
 ROOT = TESTS_DIR.parent
@@ -97,7 +97,8 @@ def test_a_sweep_killed_halfway_resumes_running_only_what_is_missing(tmp_path):
     script = tmp_path / "sweep.py"
     script.write_text(textwrap.dedent(f"""
         import json
-        from models.loop.trials import TrialSpec, run_sweep
+        from models.loop.sweeps import run_sweep
+        from models.loop.trials import TrialSpec
         if __name__ == "__main__":  # Dask's worker processes import this file again
             specs = [TrialSpec(**d) for d in json.load(open({str(spec_file)!r}))]
             run_sweep(specs, {str(out)!r}, workers=1, progress=False)
@@ -184,6 +185,7 @@ def test_the_fast_runner_chooses_its_engine_by_argument_not_by_replacing_a_funct
 def test_the_warm_up_runs_each_kind_of_closed_loop_trial_once_briefly(monkeypatch):
     """warm_up runs one short trial per (runner, path, controller) of the closed-loop runners, with
     the trial's own settings but WARM_UP_S long; other runners are left alone."""
+    import models.loop.sweeps as sweeps
     import models.loop.trials as trials
 
     calls = []
@@ -197,15 +199,16 @@ def test_the_warm_up_runs_each_kind_of_closed_loop_trial_once_briefly(monkeypatc
                             window_s=5.0) for s in (100.0, 800.0)]
     snn = closed_loop_spec("tracking", ClosedLoopConfig(path="snn", duration_s=10.0), engine="fast")
     encoder = closed_loop_spec("table1", ClosedLoopConfig(path="encoder", controller="snn_pd", duration_s=10.0))
-    assert trials.warm_up([*cpu, snn, encoder, *_standin_specs(2)], compile_ahead_on=False) == 3
+    assert sweeps.warm_up([*cpu, snn, encoder, *_standin_specs(2)], compile_ahead_on=False) == 3
     assert [c["config"]["path"] for c in calls] == ["cpu", "snn", "encoder"]
-    assert all(c["config"]["duration_s"] == trials.WARM_UP_S and c["window_s"] == trials.WARM_UP_S / 2 for c in calls)
+    assert all(c["config"]["duration_s"] == sweeps.WARM_UP_S and c["window_s"] == sweeps.WARM_UP_S / 2 for c in calls)
     assert calls[0]["config"]["disk"] == cpu[0].params["config"]["disk"]  # the first of its kind, as it is
     assert cpu[0].params["config"]["duration_s"] == 10.0  # the specs themselves untouched
 
 
 def test_a_warm_up_that_fails_is_passed_over(monkeypatch):
     """A kind whose short run raises is not counted and does not stop the others' warm-ups."""
+    import models.loop.sweeps as sweeps
     import models.loop.trials as trials
 
     ran = []
@@ -218,7 +221,7 @@ def test_a_warm_up_that_fails_is_passed_over(monkeypatch):
 
     monkeypatch.setattr(trials, "_resolve", lambda name: runner)
     specs = [closed_loop_spec("tracking", ClosedLoopConfig(path=path, duration_s=10.0)) for path in ("cpu", "encoder")]
-    assert trials.warm_up(specs, compile_ahead_on=False) == 1
+    assert sweeps.warm_up(specs, compile_ahead_on=False) == 1
     assert ran == ["encoder"]
 
 
@@ -227,18 +230,18 @@ def test_a_warm_up_that_fails_is_passed_over(monkeypatch):
 def test_the_warm_up_runs_the_real_runner_and_writes_nothing(tmp_path, monkeypatch):
     """The real closed-loop runner takes the warm-up's short settings (metrics included) and the
     warm-up leaves no file behind."""
-    import models.loop.trials as trials
+    import models.loop.sweeps as sweeps
 
     config = ClosedLoopConfig(path="cpu", disk=DiskSpec(speed_deg_s=800.0), duration_s=3.0, seed=1)
     monkeypatch.chdir(tmp_path)
-    assert trials.warm_up([closed_loop_spec("tracking_quick", config, window_s=1.5)]) == 1
+    assert sweeps.warm_up([closed_loop_spec("tracking_quick", config, window_s=1.5)]) == 1
     assert not list(tmp_path.iterdir())
 
 
 def test_local_workers_fork_on_linux():
-    import models.loop.trials as trials
+    import models.loop.sweeps as sweeps
 
-    assert trials.WORKER_START_METHOD == ("fork" if sys.platform.startswith("linux") else "spawn")
+    assert sweeps.WORKER_START_METHOD == ("fork" if sys.platform.startswith("linux") else "spawn")
 
 
 def test_a_session_keeps_one_cluster_for_several_sweeps(tmp_path):
@@ -251,7 +254,8 @@ def test_a_session_keeps_one_cluster_for_several_sweeps(tmp_path):
     script = tmp_path / "session.py"
     script.write_text(textwrap.dedent(f"""
         import json
-        from models.loop.trials import SweepSession, TrialSpec, run_sweep
+        from models.loop.sweeps import SweepSession, run_sweep
+        from models.loop.trials import TrialSpec
         if __name__ == "__main__":  # Dask's worker processes import this file again
             specs = [TrialSpec(**d) for d in json.load(open({str(spec_file)!r}))]
             with SweepSession(workers=1) as session:

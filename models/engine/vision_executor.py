@@ -176,7 +176,7 @@ class NetworkExecutor:
         ``self._ints`` (int64): the header (``S_*``), the group table (columns ``G_*``), the
         pathway table (``P_*``), the view table (group, start, stop), ``list_count``, ``lists``
         and the window's ring (rows 0-1: index and step of the last spikes; rows 2-4: the stack of
-        :func:`models.engine.pairwise_sum.pairwise_sum`). ``self._floats`` (float64): the groups'
+        :func:`neurodrone_common.pairwise_sum.pairwise_sum`). ``self._floats`` (float64): the groups'
         factor, threshold and flush bound (``GF_*``), the pathways' uniform weights, the window's table and its
         work area (the sums and count, the two value buffers, the partial sums).
         """
@@ -358,7 +358,7 @@ class NetworkExecutor:
         The window is the last ``n_samples`` spikes recorded under the window's label, less those
         of steps before ``step - n_samples``, in their order (step, then index); each sum is
         ``numpy.sum`` of the values in that order, bit for bit
-        (:func:`models.engine.pairwise_sum.pairwise_sum`).
+        (:func:`neurodrone_common.pairwise_sum.pairwise_sum`).
         """
         work = self._window_work
         return float(work[0]), float(work[1]), int(work[2])

@@ -37,7 +37,7 @@ every layer, in open and in closed loop). The shortcuts change no spike:
   last step of a call, so that ``v`` between calls is that of the step computed; other groups
   (:data:`MODE_SCAN`) are tested and decayed step by step as Brian2 does;
 - the 200-sample moving average of the memory's angle is computed from the NumPy sums (the
-  same pairwise additions, :func:`models.engine.pairwise_sum.pairwise_sum`) of a table of the
+  same pairwise additions, :func:`neurodrone_common.pairwise_sum.pairwise_sum`) of a table of the
   doubled angles' sines and cosines over the window, kept by the kernel, bit for bit the value of
   :func:`models.vision.hough_geometry.doubled_angle_mean` on the window.
 
@@ -52,7 +52,7 @@ import numpy as np  # noqa: F401 (np.int64 in kernels)
 from numba import njit
 
 # (PAIRWISE_DEPTH and numpy_sum stay importable from here)
-from models.engine.pairwise_sum import PAIRWISE_DEPTH, numpy_sum, pairwise_sum as _pairwise_sum
+from neurodrone_common.pairwise_sum import PAIRWISE_DEPTH, numpy_sum, pairwise_sum as _pairwise_sum
 from models.engine.vision_description import KIND_LIF
 
 __all__ = ["advance_kernel", "numpy_sum", "MODE_SCAN", "MODE_FUSED"]

@@ -63,8 +63,8 @@ from models.experiments.paper_numbers import PAPER_LATENCY, PAPER_TABLE_I, PAPER
 from models.experiments.report import TABLE1_KEYS, print_tracking, render_report
 from models.experiments.tracking import (BASE_SPEEDS_DEG_S, MAX_SPEED_DEG_S, QUICK, SPEED_STEP_DEG_S, rig_of,
                                          rig_text, run_hand_turns, run_tracking, tracking_findings)
-from models.loop.trials import (SweepLockedError, SweepSession, TrialError, folder_lock, result_path, run_sweep,
-                                write_json_atomic)
+from models.loop.sweeps import SweepSession, run_sweep
+from models.loop.trials import SweepLockedError, TrialError, folder_lock, result_path, write_json_atomic
 
 __all__ = [
     "EXPERIMENTS",

@@ -1,7 +1,7 @@
 """A sweep's vision and controller kernels compiled ahead, in a helper process, on a second core.
 
 On an empty Numba cache a sweep's start-up is mostly compiling: its warm-up
-(:func:`models.loop.trials.warm_up`) runs one short trial of each kind, which compiles, one after
+(:func:`models.loop.sweeps.warm_up`) runs one short trial of each kind, which compiles, one after
 another in one process, the rig's kernels (the camera's, the dual-copter's, the loop's counters)
 and each kind's own: its vision path's (the spiking Hough network's kernel and its input queue,
 or the CPU baseline's) and its spiking controller's. These own kernels take no input from the

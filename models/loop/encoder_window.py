@@ -9,7 +9,7 @@ over it. The slope is the NumPy expression of the path, bit for bit::
     tc = tw - numpy.sum(tw) / n
     slope = numpy.dot(tc, yw - numpy.sum(yw) / n) / numpy.dot(tc, tc)
 
-with NumPy's pairwise sums (:func:`models.engine.pairwise_sum.pairwise_sum`) and the same BLAS
+with NumPy's pairwise sums (:func:`neurodrone_common.pairwise_sum.pairwise_sum`) and the same BLAS
 ``ddot`` that ``numpy.dot`` calls (Numba's ``np.dot`` on two contiguous vectors); the window
 starts at the first sample at or after ``t_last - window_s - 1e-9`` (``numpy.searchsorted``, left)
 and holds at least the last two samples (``tests/test_paths_encoder.py`` compares with the NumPy
@@ -19,7 +19,7 @@ expression).
 import numpy as np
 from numba import njit
 
-from models.engine.pairwise_sum import PAIRWISE_DEPTH, pairwise_sum
+from neurodrone_common.pairwise_sum import PAIRWISE_DEPTH, pairwise_sum
 from plant.encoders import reading_deg
 
 __all__ = ["observe_window", "FULL", "NO_RATE", "RATE"]
