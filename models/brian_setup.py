@@ -12,7 +12,7 @@ from pathlib import Path
 
 import brian2
 
-__all__ = ["configure_brian", "CACHE_DIR", "collector_frozen"]
+__all__ = ["configure_brian", "use_project_cache", "CACHE_DIR", "collector_frozen"]
 
 #: Cython cache of the project. Override with the environment variable ``NEURODRONE_CACHE``.
 CACHE_DIR = Path(os.environ.get("NEURODRONE_CACHE", Path(__file__).resolve().parents[1] / ".cache"))
@@ -37,6 +37,17 @@ def configure_brian(target=None):
     if target not in ("cython", "numpy"):
         raise ValueError(f"configure_brian.target: must be 'cython' or 'numpy' (got {target!r})")
     brian2.prefs.codegen.target = target
+    use_project_cache()
+    return target
+
+
+def use_project_cache():
+    """Set every preference of :func:`configure_brian` but the code-generation target.
+
+    What a network's constructor calls when Brian2 was not configured yet: it must not change a
+    target its caller chose (the Loihi checker builds the networks on NumPy, where nothing is
+    compiled; resetting it to Cython there compiled every code object, minutes on a cold cache).
+    """
     cython_dir = CACHE_DIR / "cython"
     cython_dir.mkdir(parents=True, exist_ok=True)
     brian2.prefs.codegen.runtime.cython.cache_dir = str(cython_dir)
@@ -47,7 +58,6 @@ def configure_brian(target=None):
     # Input groups fire on a count and need no reset: reset=None builds no resetter code object
     # (one less per step), for which Brian2 warns "sets a threshold but neither a reset ...".
     brian2.BrianLogger.suppress_name("only_threshold")
-    return target
 
 
 @contextmanager

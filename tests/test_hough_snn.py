@@ -418,3 +418,26 @@ def test_cython_and_numpy_targets_give_the_same_spikes(target):
     np.testing.assert_array_equal(numpy_hough, cython_hough)
     for a, b in zip(numpy_out, cython_out):
         np.testing.assert_array_equal(a, b)
+
+
+def test_building_the_network_keeps_the_callers_target(monkeypatch, tmp_path):
+    """A caller that chose NumPy (the Loihi checker: it builds and runs nothing) keeps it: the
+    network's constructor sets the project's cache, never the target (on Cython every code object
+    of the build compiles, minutes on a cold cache)."""
+    import brian2 as b2
+
+    import models.brian_setup as setup
+    from models.vision.hough_snn import SpikingHoughNetwork
+
+    previous = (b2.prefs.codegen.target, b2.prefs.codegen.runtime.cython.cache_dir)
+    monkeypatch.delenv("NEURODRONE_TARGET", raising=False)  # a user's shell: configure_brian() would pick Cython
+    monkeypatch.setattr(setup, "CACHE_DIR", tmp_path)
+    monkeypatch.setattr("models.vision.hough_snn.CACHE_DIR", tmp_path)
+    try:
+        b2.prefs.codegen.target = "numpy"
+        b2.prefs.codegen.runtime.cython.cache_dir = None  # as in a process that never configured Brian2
+        SpikingHoughNetwork(width=24, height=18)
+        assert b2.prefs.codegen.target == "numpy"
+        assert b2.prefs.codegen.runtime.cython.cache_dir == str(tmp_path / "cython")
+    finally:
+        b2.prefs.codegen.target, b2.prefs.codegen.runtime.cython.cache_dir = previous

@@ -92,7 +92,7 @@ import numpy as np
 
 from models.vision import hough_geometry as geometry
 from models.vision import input_queue
-from models.brian_setup import CACHE_DIR, collector_frozen, configure_brian
+from models.brian_setup import CACHE_DIR, collector_frozen, use_project_cache
 from loihi_constraints.compartment import (LOIHI_SCHEDULE, declare_input, decay_steps_to_tau,
                                            input_statements, lif_group, lif_synapses)
 from models.vision.hough_parameters import (CLEANUP_RULES, HOUGH_DECAY_READINGS, INPUT_SPIKES, HoughNetworkError,
@@ -224,7 +224,7 @@ class SpikingHoughNetwork(MemoryReadout):
                 f"SpikingHoughNetwork.monitor_layers: unknown layer(s) {sorted(unknown)} "
                 f"(known: {sorted(LAYER_NAMES)})")
         if str(b2.prefs.codegen.runtime.cython.cache_dir) != str(CACHE_DIR / "cython"):
-            configure_brian()
+            use_project_cache()  # the project's cache and logging; the caller's target stays
         p = self.params
         self.width, self.height = int(width), int(height)
         self.dt_us = float(p.dt_us)
