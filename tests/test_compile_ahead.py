@@ -43,15 +43,19 @@ def empty_cache(monkeypatch):
     ("cpu", "pd", {"_run"}), ("snn", "pd", {"advance_kernel", "queue_events"}),
     ("encoder", "snn_pd", {"advance_controller"})])
 def test_the_kernels_are_called_with_the_types_of_the_trial(path, controller, names):
-    """compile_kernels compiles (or loads) each kernel of kernels_of, and a short trial of the same
-    kind then adds no signature to any of them (each is loaded from the cache, never compiled a
-    second time); afterwards each is found in Numba's cache."""
+    """compile_kernels compiles (or loads) each kernel of kernels_of, one version each, and a short
+    trial of the same kind then adds no signature to any of them (each is loaded from the cache,
+    never compiled a second time); afterwards each is found in Numba's cache. (Other tests in the
+    same process may have called a kernel with other types before: only the versions this test
+    adds count.)"""
     spec = _spec(path, controller)
-    _KEPT.append(compile_ahead.compile_kernels(spec))
     kernels = {kernel.py_func.__name__: kernel for kernel in compile_ahead.kernels_of(spec)}
     assert set(kernels) == names
+    earlier = {name: set(_signatures(kernel)) for name, kernel in kernels.items()}
+    _KEPT.append(compile_ahead.compile_kernels(spec))
     before = {name: _signatures(kernel) for name, kernel in kernels.items()}
-    assert all(len(s) == 1 for s in before.values()), before
+    assert all(len(set(before[name]) - earlier[name]) <= 1 for name in kernels), before
+    assert all(before[name] for name in kernels), before
     from models.loop.trials import _resolve
 
     config = dict(spec.params["config"], duration_s=WARM_UP_S)
