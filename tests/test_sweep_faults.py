@@ -14,25 +14,17 @@ import pytest
 from models.loop.sweeps import run_sweep
 from models.loop.trials import SweepLockedError, TrialSpec, folder_lock, load_result, result_path
 from test_trials import _env, _standin_specs
+from test_trials import _sweep_script as _script  # the shared script writer; this module's adds the body
 
 
 def _sweep_script(tmp_path, specs, out, workers):
-    spec_file = tmp_path / "specs.json"
-    spec_file.write_text(json.dumps([s.to_dict() for s in specs]))
-    script = tmp_path / "sweep.py"
-    script.write_text(textwrap.dedent(f"""
-        import json, sys
-        from models.loop.sweeps import run_sweep
-        from models.loop.trials import TrialSpec
-        if __name__ == "__main__":  # Dask's worker processes import this file again
-            specs = [TrialSpec(**d) for d in json.load(open({str(spec_file)!r}))]
-            try:
-                results = run_sweep(specs, {str(out)!r}, workers={workers}, progress=False)
-            except KeyboardInterrupt:
-                sys.exit(130)
-            print(json.dumps([r["key"] for r in results]))
-    """))
-    return script
+    return _script(tmp_path, specs, f"""
+        try:
+            results = run_sweep(specs, {str(out)!r}, workers={workers}, progress=False)
+        except KeyboardInterrupt:
+            sys.exit(130)
+        print(json.dumps([r["key"] for r in results]))
+    """)
 
 
 def test_a_worker_killed_during_a_trial_is_rerun_and_the_sweep_finishes(tmp_path):

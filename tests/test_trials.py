@@ -46,6 +46,24 @@ def _env():
     return env
 
 
+def _sweep_script(tmp_path, specs, body, name="sweep.py"):
+    """Write ``specs`` to tmp_path/specs.json and a script that loads them as ``specs`` and then
+    runs ``body`` (its lines indented under the script's ``if __name__ == "__main__":``); return
+    the script's path. ``json``, ``sys``, ``SweepSession``, ``run_sweep`` and ``TrialSpec`` are
+    imported for the body."""
+    spec_file = tmp_path / "specs.json"
+    spec_file.write_text(json.dumps([s.to_dict() for s in specs]))
+    script = tmp_path / name
+    script.write_text(textwrap.dedent(f"""
+        import json, sys
+        from models.loop.sweeps import SweepSession, run_sweep
+        from models.loop.trials import TrialSpec
+        if __name__ == "__main__":  # Dask's worker processes import this file again
+            specs = [TrialSpec(**d) for d in json.load(open({str(spec_file)!r}))]
+    """) + textwrap.indent(textwrap.dedent(body).strip("\n") + "\n", "    "))
+    return script
+
+
 def test_key_depends_on_what_the_trial_computes_only():
     spec = _standin_specs(1)[0]
     relabelled = TrialSpec(spec.experiment, spec.runner, spec.params, spec.sim_seconds, label="another label")
@@ -92,17 +110,9 @@ def test_a_sweep_killed_halfway_resumes_running_only_what_is_missing(tmp_path):
     log = tmp_path / "runs.log"
     out = tmp_path / "sweep"
     specs = _standin_specs(4, log=log, sleep_s=0.5)
-    spec_file = tmp_path / "specs.json"
-    spec_file.write_text(json.dumps([s.to_dict() for s in specs]))
-    script = tmp_path / "sweep.py"
-    script.write_text(textwrap.dedent(f"""
-        import json
-        from models.loop.sweeps import run_sweep
-        from models.loop.trials import TrialSpec
-        if __name__ == "__main__":  # Dask's worker processes import this file again
-            specs = [TrialSpec(**d) for d in json.load(open({str(spec_file)!r}))]
-            run_sweep(specs, {str(out)!r}, workers=1, progress=False)
-    """))
+    script = _sweep_script(tmp_path, specs, f"""
+        run_sweep(specs, {str(out)!r}, workers=1, progress=False)
+    """)
     proc = subprocess.Popen([sys.executable, str(script)], env=_env(), start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -249,22 +259,14 @@ def test_a_session_keeps_one_cluster_for_several_sweeps(tmp_path):
     two sweeps without a session each start their own, and every result equals the in-process one."""
     log = tmp_path / "runs.log"
     specs = _standin_specs(4, log=log)
-    spec_file = tmp_path / "specs.json"
-    spec_file.write_text(json.dumps([s.to_dict() for s in specs]))
-    script = tmp_path / "session.py"
-    script.write_text(textwrap.dedent(f"""
-        import json
-        from models.loop.sweeps import SweepSession, run_sweep
-        from models.loop.trials import TrialSpec
-        if __name__ == "__main__":  # Dask's worker processes import this file again
-            specs = [TrialSpec(**d) for d in json.load(open({str(spec_file)!r}))]
-            with SweepSession(workers=1) as session:
-                run_sweep(specs[:2], {str(tmp_path / "a")!r}, progress=False, session=session)
-                assert session.parallel_trials() == 1
-                run_sweep(specs[2:], {str(tmp_path / "a")!r}, progress=False, session=session)
-            run_sweep(specs[:2], {str(tmp_path / "b")!r}, workers=1, progress=False)
-            run_sweep(specs[2:], {str(tmp_path / "b")!r}, workers=1, progress=False)
-    """))
+    script = _sweep_script(tmp_path, specs, f"""
+        with SweepSession(workers=1) as session:
+            run_sweep(specs[:2], {str(tmp_path / "a")!r}, progress=False, session=session)
+            assert session.parallel_trials() == 1
+            run_sweep(specs[2:], {str(tmp_path / "a")!r}, progress=False, session=session)
+        run_sweep(specs[:2], {str(tmp_path / "b")!r}, workers=1, progress=False)
+        run_sweep(specs[2:], {str(tmp_path / "b")!r}, workers=1, progress=False)
+    """, name="session.py")
     done = subprocess.run([sys.executable, str(script)], env=_env(), timeout=300, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
     starts = [json.loads(line) for line in log.read_text().splitlines() if '"start"' in line]
