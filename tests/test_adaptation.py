@@ -10,7 +10,6 @@ from models.experiments import adaptation
 from models.brian_setup import configure_brian
 from models.control.controller_cpu import CpuPD
 from models.control.controller_snn import ControllerParameters
-from plant.dualcopter import DualCopter
 from plant.rig import PAPER_EXTRA_MASS_KG
 
 PARAMS = ControllerParameters()
