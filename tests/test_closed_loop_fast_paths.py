@@ -82,19 +82,24 @@ def _same(a, b):
     return a.shape == b.shape and bool(np.all((a == b) | (np.isnan(a) & np.isnan(b))))
 
 
+def _assert_same_run(a, b):
+    """Two closed-loop results with the same traces (to the bit, NaN where NaN), event count and latencies."""
+    for name in a.TRACE_NAMES:
+        assert _same(getattr(a, name), getattr(b, name)), name
+    assert a.n_events == b.n_events
+    assert a.latencies.keys() == b.latencies.keys()
+    for key, value in a.latencies.items():
+        other = b.latencies[key]
+        assert value == other or (math.isnan(value) and math.isnan(other)), key
+
+
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_shortcuts_give_the_general_paths_numbers_to_the_bit(case):
     config = CASES[case]
     fast_parts, general_parts = _parts(config, opaque=False), _parts(config, opaque=True)
     fast = run_closed_loop(config, parts=fast_parts)
     general = run_closed_loop(config, parts=general_parts)
-    for name in fast.TRACE_NAMES:
-        assert _same(getattr(fast, name), getattr(general, name)), name
-    assert fast.n_events == general.n_events
-    assert fast.latencies.keys() == general.latencies.keys()
-    for key, value in fast.latencies.items():
-        other = general.latencies[key]
-        assert value == other or (math.isnan(value) and math.isnan(other)), key
+    _assert_same_run(fast, general)
     if config.path != "encoder":
         inputs_fast, inputs_general = fast_parts.camera.inputs, general_parts.camera.inputs
         assert len(inputs_fast) == len(inputs_general) == config.n_ticks
@@ -207,13 +212,8 @@ def test_the_grid_tick_with_the_project_camera_and_compiled_vision_equals_the_ge
     assert _Loop(config, general_parts, None).tick.__func__ is _Loop.tick
     grid = run_closed_loop(config, parts=grid_parts)
     general = run_closed_loop(config, parts=general_parts)
-    for name in grid.TRACE_NAMES:
-        assert _same(getattr(grid, name), getattr(general, name)), name
-    assert grid.n_events == general.n_events > 10_000
-    assert grid.latencies.keys() == general.latencies.keys()
-    for key, value in grid.latencies.items():
-        other = general.latencies[key]
-        assert value == other or (math.isnan(value) and math.isnan(other)), key
+    _assert_same_run(grid, general)
+    assert grid.n_events > 10_000
     _diagnostics_equal(grid.diagnostics, general.diagnostics)
     assert np.sum(grid.diagnostics["events_on_horizon_per_step"]) > 1000
     assert np.isfinite(grid.estimate_deg).sum() > 200  # the vision estimated
