@@ -62,9 +62,8 @@ class EventWriter:
         if not folder.is_dir():
             raise EventFileError(path, f"cannot write: the folder {str(folder)!r} does not exist")
         self._target = AtomicFile(path, suffix=".part", create_folder=False)
-        self._temporary = self._target.temporary
         try:
-            self._format = FORMAT_WRITERS[suffix](self._temporary, self.width, self.height)
+            self._format = FORMAT_WRITERS[suffix](self._target.temporary, self.width, self.height)
         except BaseException as error:
             self._remove_temporary()
             _reraise_os_error(path, error)
