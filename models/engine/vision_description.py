@@ -88,8 +88,6 @@ class CompiledNetwork:
         Brian2 names of the synaptic pathways in the order Brian2 runs them.
     pathway_source, pathway_target : numpy.ndarray
         Source and target kernel group of each pathway.
-    pathway_source_start, pathway_source_stop : numpy.ndarray
-        Global index range of each pathway's source layers (from the first's start to the last's end).
     pathway_indptr_base : numpy.ndarray
         Offset of each pathway's row pointers in :attr:`indptr` (one row per compartment of the
         source kernel group, empty outside the source layers).
@@ -335,7 +333,7 @@ def compile_network(network, fuse=True):
     merged = _merge_pathways(records) if fuse else [[record] for record in records]
 
     indptr_parts, post_parts, weight_parts = [], [], []
-    rows = {key: [] for key in ("name", "source", "target", "start", "stop", "base", "count")}
+    rows = {key: [] for key in ("name", "source", "target", "base", "count")}
     base, synapse_offset = 0, 0
     for members in merged:
         # rows for the whole source kernel group (empty outside the source layers): the kernel then
@@ -348,9 +346,7 @@ def compile_network(network, fuse=True):
         post_parts.append(np.concatenate([m["post"] for m in members])[by_pre])
         weight_parts.append(np.concatenate([m["weight"] for m in members])[by_pre])
         for key, value in (("name", "+".join(m["name"] for m in members)), ("source", members[0]["group"]),
-                           ("target", members[0]["target"]), ("start", members[0]["start"]),
-                           ("stop", members[-1]["stop"]), ("base", base),
-                           ("count", members[0]["count"])):
+                           ("target", members[0]["target"]), ("base", base), ("count", members[0]["count"])):
             rows[key].append(value)
         base += stop - start + 1
         synapse_offset += len(pre)
@@ -376,7 +372,6 @@ def compile_network(network, fuse=True):
         group_stop=ints(group_stop), group_kind=group_kind, group_factor=group_factor, group_v_th=group_v_th,
         group_refractory=group_refractory, group_flush=group_flush,
         pathway_names=rows["name"], pathway_source=ints(rows["source"]), pathway_target=ints(rows["target"]),
-        pathway_source_start=ints(rows["start"]), pathway_source_stop=ints(rows["stop"]),
         pathway_indptr_base=ints(rows["base"]), pathway_count_term=np.asarray(rows["count"], dtype=np.bool_),
         pathway_uniform=np.asarray([w.size > 0 and bool(np.all(w == w[0])) for w in weight_parts], dtype=np.bool_),
         pathway_weight=np.asarray([float(w[0]) if w.size else 0.0 for w in weight_parts]),
