@@ -53,7 +53,6 @@ from plant.events import EVENT_DTYPE
 __all__ = ["CpuHoughEstimator", "cpu_estimator", "run_cpu_estimator", "estimate_angles_cpu"]
 
 
-
 class CpuHoughEstimator:
     """Incremental event-based Hough transform with a constant-velocity Kalman filter.
 
@@ -345,8 +344,6 @@ class CpuHoughEstimator:
         self._rejections = 0
         self._t_last_measurement_us = t_now_us
         self.fresh = True
-
-
 
 
 def cpu_estimator(width=240, height=180, params=None):
