@@ -35,12 +35,6 @@ def _parent(group):
     return group.source if isinstance(group, b2.Subgroup) else group
 
 
-def _contained(obj):
-    yield obj
-    for sub in getattr(obj, "contained_objects", []):
-        yield from _contained(sub)
-
-
 def _main_codeobj(obj):
     objs = [c for c in obj.code_objects if c.template_name != "synapses_push_spikes"]
     return objs[0] if objs else None
