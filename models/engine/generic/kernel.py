@@ -1,6 +1,6 @@
 """The Numba kernel of the generic engine: one compiled interpreter for every network it runs.
 
-A network is tables (:mod:`models.engine.generic.layout` fills them); the kernel never changes.
+A network is tables (:class:`models.engine.generic.engine.GenericNetwork` fills them); the kernel never changes.
 Each step ``n`` (time ``t = n·dt``, as Brian2's clock computes it) runs the scheduled operations
 in Brian2's order (:attr:`brian2.Network.sorted_objects`), each one of:
 
@@ -41,7 +41,7 @@ F_INT, F_BOOL = 1, 2
 OP_PROGRAM, OP_THRESHOLD, OP_RESET, OP_PATHWAY, OP_GIVEN = range(5)
 #: columns of the schedule table
 S_OP, S_START, S_STOP, S_GROUP, S_PATHWAY, S_COND, S_LASTSPIKE, S_NOTREF = range(8)
-#: columns of the group table: spike-space offset, size, recorded (1/0), external row width
+#: columns of the group table: spike-space offset, size, recorded (1/0)
 G_OFFSET, G_SIZE, G_RECORD = range(3)
 #: columns of the pathway table
 P_SOURCE, P_NSYN, P_SYNBASE, P_PTRBASE, P_QBASE, P_NBINS, P_CAP, P_QNBASE = range(8)
