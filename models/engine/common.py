@@ -23,7 +23,7 @@ from loihi_constraints.compartment import LOIHI_SCHEDULE
 from models.errors import ModelError
 
 __all__ = ["FastEngineError", "GenericEngineError", "MONITORS", "admit", "normalise_code", "timestep",
-           "check_schedule", "neuron_groups", "check_pathway", "synapse_arrays", "csr_rows", "concatenate",
+           "check_schedule", "neuron_groups", "check_pathway", "synapse_arrays", "csr_order", "csr_rows", "concatenate",
            "mark_executed", "numpy_description"]
 
 
@@ -99,6 +99,18 @@ def synapse_arrays(syn):
             np.asarray(syn.variables["w"].get_value(), dtype=np.float64))
 
 
+def csr_order(pre, n_rows, offset=0):
+    """The CSR layout of synapses by presynaptic row: ``(by_pre, indptr)``.
+
+    ``by_pre`` (int64) orders the synapses by ``pre`` (int64 rows in ``[0, n_rows)``), keeping their
+    given order within a row (a stable sort); ``indptr`` (int64, ``n_rows + 1``) are the row pointers,
+    starting at ``offset``.
+    """
+    by_pre = np.argsort(pre, kind="stable")  # the given (synapse) order within each row
+    counts = np.bincount(pre, minlength=int(n_rows))
+    return by_pre, int(offset) + np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
+
+
 def csr_rows(syn, n_rows, row_offset, post_offset, synapse_offset):
     """A pathway's synapses as CSR rows by presynaptic neuron, in ascending Brian2 synapse index.
 
@@ -121,10 +133,7 @@ def csr_rows(syn, n_rows, row_offset, post_offset, synapse_offset):
         the concatenated arrays of each Brian2 synapse index (int64, float64).
     """
     pre, post, weight = synapse_arrays(syn)
-    pre = pre + int(row_offset)
-    by_pre = np.argsort(pre, kind="stable")  # ascending synapse index within each neuron
-    counts = np.bincount(pre, minlength=int(n_rows))
-    indptr = int(synapse_offset) + np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
+    by_pre, indptr = csr_order(pre + int(row_offset), n_rows, synapse_offset)
     position = np.empty(len(pre), dtype=np.int64)
     position[by_pre] = int(synapse_offset) + np.arange(len(pre))
     return indptr, post[by_pre] + int(post_offset), weight[by_pre], position

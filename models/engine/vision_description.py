@@ -28,8 +28,8 @@ import brian2 as b2
 import numpy as np
 
 from loihi_constraints.compartment import parameters_of
-from models.engine.common import (FastEngineError, check_pathway, check_schedule, concatenate, neuron_groups,
-                                  normalise_code, synapse_arrays, timestep)
+from models.engine.common import (FastEngineError, check_pathway, check_schedule, concatenate, csr_order,
+                                  neuron_groups, normalise_code, synapse_arrays, timestep)
 
 __all__ = ["CompiledNetwork", "compile_network", "KIND_INPUT", "KIND_LIF"]
 
@@ -340,9 +340,8 @@ def compile_network(network, fuse=True):
         # reads the kernel group's spike list without looking for a layer's range in it
         start, stop = group_start[members[0]["group"]], group_stop[members[0]["group"]]
         pre = np.concatenate([m["pre"] for m in members]) - start
-        by_pre = np.argsort(pre, kind="stable")  # ascending source, then Brian2's synapse order
-        counts = np.bincount(pre, minlength=stop - start)
-        indptr_parts.append(synapse_offset + np.concatenate(([0], np.cumsum(counts))).astype(np.int64))
+        by_pre, indptr = csr_order(pre, stop - start, synapse_offset)  # ascending source, then Brian2's synapse order
+        indptr_parts.append(indptr)
         post_parts.append(np.concatenate([m["post"] for m in members])[by_pre])
         weight_parts.append(np.concatenate([m["weight"] for m in members])[by_pre])
         for key, value in (("name", "+".join(m["name"] for m in members)), ("source", members[0]["group"]),

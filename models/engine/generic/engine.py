@@ -22,7 +22,7 @@ from brian2.groups.neurongroup import Resetter, StateUpdater, Thresholder
 
 from loihi_constraints.compartment import declared_input, parameters_of
 
-from models.engine.common import MONITORS, GenericEngineError, admit
+from models.engine.common import MONITORS, GenericEngineError, admit, csr_order
 
 from .kernel import (G_SIZE, K_EXT, OP_GIVEN, OP_PATHWAY, OP_PROGRAM, OP_RESET, OP_THRESHOLD, P_NSYN, S_COND,
                      S_LASTSPIKE, S_NOTREF, S_PATHWAY, S_START, S_STOP, run_steps)
@@ -194,9 +194,7 @@ class GenericNetwork:
             steps = np.floor(delays / self.dt_s + 0.5).astype(np.int64)
             steps = np.broadcast_to(steps, (n_syn,)) if steps.size == 1 else steps
             n_source = len(p.group)
-            order = np.argsort(pre, kind="stable")
-            counts = np.bincount(pre, minlength=n_source)
-            ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64) + syn_base
+            order, ptr = csr_order(pre, n_source, syn_base)
             syn_all.append(order.astype(np.int64) + syn_base)
             ptr_all.append(ptr)
             pre_all.append(pre)
