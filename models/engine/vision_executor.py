@@ -11,12 +11,13 @@ import math
 
 import numpy as np
 
+from neurodrone_common.pairwise_sum import PAIRWISE_DEPTH
 from models.engine.common import FastEngineError
 from models.engine.vision_description import KIND_LIF
 from models.engine.vision_kernel import (G_FLUSH_PERIOD, G_KIND, G_MODE, G_REFRACTORY, G_START, G_STOP, GF_FACTOR,
                                          GF_FLUSH, GF_V_TH, MODE_FUSED, MODE_SCAN, P_BASE, P_COLUMNS, P_COUNT,
                                          P_SOURCE, P_TARGET, P_UNIFORM,
-                                         PAIRWISE_DEPTH, S_ALWAYS_SCAN, S_GROUPS_AT, S_GROUPS_F_AT, S_HEADER,
+                                         S_ALWAYS_SCAN, S_GROUPS_AT, S_GROUPS_F_AT, S_HEADER,
                                          S_INPUT_GROUP, S_LIST_COUNT_AT, S_LISTS_AT, S_N_GROUPS, S_N_PATHWAYS,
                                          S_N_VIEWS, S_PATHWAYS_AT, S_RECORDED, S_RING_AT, S_RING_LENGTH,
                                          S_RING_STEPS, S_TABLE_AT, S_TABLE_LENGTH, S_VIEW_SIZES, S_VIEWS_AT,

@@ -51,8 +51,8 @@ arrays (:meth:`models.engine.vision_executor.NetworkExecutor._pack`), so that th
 import numpy as np  # noqa: F401 (np.int64 in kernels)
 from numba import njit
 
-# (PAIRWISE_DEPTH and numpy_sum stay importable from here)
-from neurodrone_common.pairwise_sum import PAIRWISE_DEPTH, numpy_sum, pairwise_sum as _pairwise_sum
+# (numpy_sum stays importable from here)
+from neurodrone_common.pairwise_sum import numpy_sum, pairwise_sum as _pairwise_sum
 from models.engine.vision_description import KIND_LIF
 
 __all__ = ["advance_kernel", "numpy_sum", "MODE_SCAN", "MODE_FUSED"]
