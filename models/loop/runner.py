@@ -274,30 +274,20 @@ class _Loop:
         self.queue.append((t_us + self.readout_us, u, t_us))
 
         # 3-5. the plant one millisecond on; the camera's millisecond, handed to the vision
+        # (with a grid, :meth:`_tick_on_grid` is the tick: this one never sees one)
         t_end_us = t_us + LOOP_PERIOD_US
         seen_end = None
-        if self.grid is not None:
-            rolls = self._rolls
-            rolls[0] = drone_deg
-            self._advance_plant(t_us, t_end_us, rolls)
-            t_cam_us, disk_cam = self.grid.window(k)
-            seen_cam = disk_cam - rolls
+        samples = self._samples_after(self._advance_plant(t_us, t_end_us), t_us)
+        if self.observe_plant is not None:
+            self.observe_plant(*samples)
+        if parts.camera is not None:
+            t_cam_us, seen_cam = self._camera_samples(t_us, t_end_us, drone_deg, samples)
             events = parts.camera.events_until(t_cam_us, seen_cam)
             self.n_events += len(events)
             seen_end = float(seen_cam[-1])
             self.step_counter.add(events, t_cam_us, seen_cam)
         else:
-            samples = self._samples_after(self._advance_plant(t_us, t_end_us), t_us)
-            if self.observe_plant is not None:
-                self.observe_plant(*samples)
-            if parts.camera is not None:
-                t_cam_us, seen_cam = self._camera_samples(t_us, t_end_us, drone_deg, samples)
-                events = parts.camera.events_until(t_cam_us, seen_cam)
-                self.n_events += len(events)
-                seen_end = float(seen_cam[-1])
-                self.step_counter.add(events, t_cam_us, seen_cam)
-            else:
-                events = self._no_events
+            events = self._no_events
         parts.vision.observe(events, t_end_us, seen_end)
 
         self.k += 1
@@ -339,7 +329,7 @@ class _Loop:
         queue = self.queue
         queue.append((t_us + self.readout_us, u, t_us))
 
-        # 3. the plant one millisecond on (as _advance_plant with its rolls buffer)
+        # 3. the plant one millisecond on (as _advance_plant, with step_into into the rolls buffer)
         t_end_us = t_us + LOOP_PERIOD_US
         rolls = self._rolls
         rolls[0] = drone_deg
@@ -378,42 +368,29 @@ class _Loop:
         if self.progress is not None and (k % self.report_every == 0 or k == self.n):
             self.progress(k * LOOP_PERIOD_US * 1e-6, self.n * LOOP_PERIOD_US * 1e-6)
 
-    def _advance_plant(self, t_us, t_end_us, rolls=None):
+    def _advance_plant(self, t_us, t_end_us):
         """Step the drone from ``t_us`` to ``t_end_us``, switching u at the queued times.
 
-        Returns the ``(t_s, roll_deg)`` of each ``drone.step`` call, in order; or, given
-        ``rolls`` (the dual-copter on the grid), writes the roll after each sub-step into
-        ``rolls[1:]`` with ``drone.step_into`` and returns None.
+        Returns the ``(t_s, roll_deg)`` of each ``drone.step`` call, in order (on the grid,
+        :meth:`_tick_on_grid` steps the plant inline with ``drone.step_into``).
         """
         drone = self.parts.drone
         queue = self.queue
         pieces = []
-        pos = 1
         cursor = t_us
         while queue and queue[0][0] < t_end_us:
             t_eff, u_new, t_issued = queue.pop(0)
             if t_eff < cursor:
                 t_eff = cursor
             if t_eff > cursor:
-                if rolls is None:
-                    pieces.append(drone.step(self.u_applied, duration_s=(t_eff - cursor) * 1e-6))
-                else:
-                    pos += drone.step_into(self.u_applied, (t_eff - cursor) * 1e-6, rolls, pos)
+                pieces.append(drone.step(self.u_applied, duration_s=(t_eff - cursor) * 1e-6))
                 cursor = t_eff
             self.u_applied = u_new
             self.applied_delay_sum_us += t_eff - t_issued
             self.applied_count += 1
         if t_end_us > cursor:
-            if rolls is None:
-                pieces.append(drone.step(self.u_applied, duration_s=(t_end_us - cursor) * 1e-6))
-            else:
-                pos += drone.step_into(self.u_applied, (t_end_us - cursor) * 1e-6, rolls, pos)
-        if rolls is None:
-            return pieces
-        if pos != len(rolls):
-            raise RuntimeError(f"run_closed_loop: the plant gave {pos - 1} sub-steps in the tick at {t_us} µs, "
-                               f"expected {len(rolls) - 1}")
-        return None
+            pieces.append(drone.step(self.u_applied, duration_s=(t_end_us - cursor) * 1e-6))
+        return pieces
 
     @staticmethod
     def _samples_after(pieces, t_us):
