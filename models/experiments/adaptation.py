@@ -30,6 +30,7 @@ import numpy as np
 from neurodrone_common.atomic import atomic_write
 from neurodrone_common.cli import ArgumentParser
 from models.experiments import table1
+from models.experiments.outputs import pyplot
 from models.experiments.paper_numbers import PAPER_TABLE_I, TABLE_I_CONDITIONS as CONDITIONS
 from models.experiments.paper_numbers import TABLE_I_CONTROLLERS as CONTROLLERS, set_point_label
 from models.experiments.table1 import (ENGINES, LEAD_IN_S, PROTOCOLS, QUICK_LEAD_IN_S, QUICK_SEGMENT_S, SEGMENT_S,
@@ -199,10 +200,7 @@ def _save_figure(fig, path):
 
 
 def _plot_roll(path, traces):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(2, 2, figsize=(12, 6.5), sharex=True, sharey=True)
     titles = {"snn_adaptive": "adaptive SNN PD", "cpu_pd": "CPU PD (no adaptation)"}
@@ -225,10 +223,7 @@ def _plot_roll(path, traces):
 
 
 def _plot_adaptation(path, traces):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(3, 1, figsize=(11, 7.5), sharex=True)
     for k, color in (("no_weight", "tab:blue"), ("with_weight", "tab:red")):

@@ -4,6 +4,7 @@ import numpy as np
 
 from neurodrone_common.atomic import atomic_write
 
+from models.experiments.outputs import pyplot
 from models.experiments.vision_recordings import STILL_TOLERANCE_DEG
 from models.experiments.vision_runs import SETTLE_S
 
@@ -149,10 +150,7 @@ def write_text(path, text):
 
 def plot_sweep(path, rows, title=None):
     """Error (raw and after the lag), lag and coverage against speed, one line per estimator."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     names = sorted({name for row in rows for name in row["estimators"]})
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
