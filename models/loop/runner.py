@@ -250,28 +250,7 @@ class _Loop:
         t_s = t_us * 1e-6
         drone_deg = float(parts.drone.roll_deg)
         disk_deg = float(parts.disk.angle_deg(t_s)) if self.scalar_disk else float(self._disk_deg(t_s))
-        self._drone_true[k] = drone_deg
-        self._disk_true[k] = disk_deg
-        # (seen_true_deg and the project's encoders' readings: in finish())
-        if not self.drone_encoder_after:
-            self.rec["drone_encoder_deg"][k] = parts.drone_encoder.read(drone_deg)
-        if not self.disk_encoder_after:
-            self.rec["disk_encoder_deg"][k] = parts.disk_encoder.read(disk_deg)
-
-        # 1-2. the estimate available now, the controller, the command's way to the motors
-        error, rate = parts.vision.read(t_us)
-        if error is not None:
-            self.last_error = (error, rate)
-        if self.last_error is None:
-            u = 0.0
-        else:
-            error, rate = self.last_error
-            self._estimate[k] = error
-            if rate is not None:
-                self._estimate_rate[k] = rate
-            u = parts.controller.command(error, rate)
-        self._command[k] = u
-        self.queue.append((t_us + self.readout_us, u, t_us))
+        self._record_and_command(k, t_us, drone_deg, disk_deg, parts.vision.read, parts.controller.command)
 
         # 3-5. the plant one millisecond on; the camera's millisecond, handed to the vision
         # (with a grid, :meth:`_tick_on_grid` is the tick: this one never sees one)
@@ -289,10 +268,41 @@ class _Loop:
         else:
             events = self._no_events
         parts.vision.observe(events, t_end_us, seen_end)
+        self._tick_done(k)
 
-        self.k += 1
-        if self.progress is not None and (self.k % self.report_every == 0 or self.k == self.n):
-            self.progress(self.k * LOOP_PERIOD_US * 1e-6, self.n * LOOP_PERIOD_US * 1e-6)
+    def _record_and_command(self, k, t_us, drone_deg, disk_deg, vision_read, controller_command):
+        """The start of tick ``k`` at ``t_us`` (µs), the same in both ticks: the true angles (°) and a
+        stateful encoder's readings recorded; the estimate available now, read with ``vision_read``;
+        the command from ``controller_command`` recorded and queued for the motors after the
+        read-out latency."""
+        self._drone_true[k] = drone_deg
+        self._disk_true[k] = disk_deg
+        # (seen_true_deg and the project's encoders' readings: in finish())
+        if not self.drone_encoder_after:
+            self.rec["drone_encoder_deg"][k] = self.parts.drone_encoder.read(drone_deg)
+        if not self.disk_encoder_after:
+            self.rec["disk_encoder_deg"][k] = self.parts.disk_encoder.read(disk_deg)
+
+        # 1-2. the estimate available now, the controller, the command's way to the motors
+        error, rate = vision_read(t_us)
+        if error is not None:
+            self.last_error = (error, rate)
+        if self.last_error is None:
+            u = 0.0
+        else:
+            error, rate = self.last_error
+            self._estimate[k] = error
+            if rate is not None:
+                self._estimate_rate[k] = rate
+            u = controller_command(error, rate)
+        self._command[k] = u
+        self.queue.append((t_us + self.readout_us, u, t_us))
+
+    def _tick_done(self, k):
+        """Count tick ``k`` done and report the progress (simulated s, of the run's s) every hundredth of the run."""
+        self.k = k = k + 1
+        if self.progress is not None and (k % self.report_every == 0 or k == self.n):
+            self.progress(k * LOOP_PERIOD_US * 1e-6, self.n * LOOP_PERIOD_US * 1e-6)
 
     def _tick_on_grid(self):
         """:meth:`tick` for the project's dual-copter, a pure disk and a camera (:class:`_DiskOnSubstepGrid`):
@@ -305,29 +315,7 @@ class _Loop:
         t_us = k * LOOP_PERIOD_US
         drone_deg = float(self.parts.drone.roll_deg)
         t_cam_us, disk_cam = self._window(k)
-        disk_deg = float(disk_cam[0])
-        self._drone_true[k] = drone_deg
-        self._disk_true[k] = disk_deg
-        if not self.drone_encoder_after:
-            self.rec["drone_encoder_deg"][k] = self.parts.drone_encoder.read(drone_deg)
-        if not self.disk_encoder_after:
-            self.rec["disk_encoder_deg"][k] = self.parts.disk_encoder.read(disk_deg)
-
-        # 1-2. the estimate, the controller, the command's way to the motors
-        error, rate = self._vision_read(t_us)
-        if error is not None:
-            self.last_error = (error, rate)
-        if self.last_error is None:
-            u = 0.0
-        else:
-            error, rate = self.last_error
-            self._estimate[k] = error
-            if rate is not None:
-                self._estimate_rate[k] = rate
-            u = self._controller_command(error, rate)
-        self._command[k] = u
-        queue = self.queue
-        queue.append((t_us + self.readout_us, u, t_us))
+        self._record_and_command(k, t_us, drone_deg, float(disk_cam[0]), self._vision_read, self._controller_command)
 
         # 3. the plant one millisecond on (as _advance_plant, with step_into into the rolls buffer)
         t_end_us = t_us + LOOP_PERIOD_US
@@ -335,19 +323,8 @@ class _Loop:
         rolls[0] = drone_deg
         step_into = self._step_into
         pos = 1
-        cursor = t_us
-        while queue and queue[0][0] < t_end_us:
-            t_eff, u_new, t_issued = queue.pop(0)
-            if t_eff < cursor:
-                t_eff = cursor
-            if t_eff > cursor:
-                pos += step_into(self.u_applied, (t_eff - cursor) * 1e-6, rolls, pos)
-                cursor = t_eff
-            self.u_applied = u_new
-            self.applied_delay_sum_us += t_eff - t_issued
-            self.applied_count += 1
-        if t_end_us > cursor:
-            pos += step_into(self.u_applied, (t_end_us - cursor) * 1e-6, rolls, pos)
+        for u, duration_s in self._commands_over(t_us, t_end_us):
+            pos += step_into(u, duration_s, rolls, pos)
         if pos != len(rolls):
             raise RuntimeError(f"run_closed_loop: the plant gave {pos - 1} sub-steps in the tick at {t_us} µs, "
                                f"expected {len(rolls) - 1}")
@@ -363,10 +340,7 @@ class _Loop:
             else:
                 self.step_counter.add(events, t_cam_us, seen_cam)
         self._vision_observe(events, t_end_us, float(seen_cam[-1]))
-
-        self.k = k = k + 1
-        if self.progress is not None and (k % self.report_every == 0 or k == self.n):
-            self.progress(k * LOOP_PERIOD_US * 1e-6, self.n * LOOP_PERIOD_US * 1e-6)
+        self._tick_done(k)
 
     def _advance_plant(self, t_us, t_end_us):
         """Step the drone from ``t_us`` to ``t_end_us``, switching u at the queued times.
@@ -374,23 +348,29 @@ class _Loop:
         Returns the ``(t_s, roll_deg)`` of each ``drone.step`` call, in order (on the grid,
         :meth:`_tick_on_grid` steps the plant inline with ``drone.step_into``).
         """
-        drone = self.parts.drone
+        step = self.parts.drone.step
+        return [step(u, duration_s=duration_s) for u, duration_s in self._commands_over(t_us, t_end_us)]
+
+    def _commands_over(self, t_us, t_end_us):
+        """The motors' commands from ``t_us`` to ``t_end_us`` (µs): ``(u, duration_s)`` for each
+        stretch of one command, in order, with the queued commands due before ``t_end_us`` taken
+        from the queue (a late one from ``t_us``) and their delays counted."""
         queue = self.queue
-        pieces = []
+        stretches = []
         cursor = t_us
         while queue and queue[0][0] < t_end_us:
             t_eff, u_new, t_issued = queue.pop(0)
             if t_eff < cursor:
                 t_eff = cursor
             if t_eff > cursor:
-                pieces.append(drone.step(self.u_applied, duration_s=(t_eff - cursor) * 1e-6))
+                stretches.append((self.u_applied, (t_eff - cursor) * 1e-6))
                 cursor = t_eff
             self.u_applied = u_new
             self.applied_delay_sum_us += t_eff - t_issued
             self.applied_count += 1
         if t_end_us > cursor:
-            pieces.append(drone.step(self.u_applied, duration_s=(t_end_us - cursor) * 1e-6))
-        return pieces
+            stretches.append((self.u_applied, (t_end_us - cursor) * 1e-6))
+        return stretches
 
     @staticmethod
     def _samples_after(pieces, t_us):
