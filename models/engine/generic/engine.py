@@ -201,8 +201,8 @@ class GenericNetwork:
             post_all.append(post)
             delay_all.append(np.ascontiguousarray(steps, dtype=np.int64))
             n_bins = int(steps.max()) + 1 if n_syn else 1
-            # columns P_SOURCE, P_NSYN, P_SYNBASE, P_PTRBASE, P_QBASE, P_NBINS, P_CAP, P_QNBASE of the kernel
-            ptab.append([gindex[p.group.name], n_syn, syn_base, ptr_base, q_base, n_bins, max(n_syn, 1), qn_base])
+            # columns P_SOURCE, P_NSYN, P_PTRBASE, P_QBASE, P_NBINS, P_CAP, P_QNBASE of the kernel
+            ptab.append([gindex[p.group.name], n_syn, ptr_base, q_base, n_bins, max(n_syn, 1), qn_base])
             pathways.append(p)
             p.pathway_index = len(pathways) - 1
             p.syn_base = syn_base
@@ -213,7 +213,7 @@ class GenericNetwork:
         cat = (lambda parts, dtype: np.concatenate(parts).astype(dtype) if parts else np.zeros(1, dtype=dtype))
         self._pre, self._post = cat(pre_all, np.int64), cat(post_all, np.int64)
         self._delay, self._ptr, self._syn_of = cat(delay_all, np.int64), cat(ptr_all, np.int64), cat(syn_all, np.int64)
-        self._ptab = np.asarray(ptab, dtype=np.int64).reshape(-1, 8)
+        self._ptab = np.asarray(ptab, dtype=np.int64).reshape(-1, 7)
         self._queue = np.zeros(max(q_base, 1), dtype=np.int64)
         self._queue_n = np.zeros(max(qn_base, 1), dtype=np.int64)
         self._queue_now = np.zeros(max(len(pathways), 1), dtype=np.int64)

@@ -44,7 +44,7 @@ S_OP, S_START, S_STOP, S_GROUP, S_PATHWAY, S_COND, S_LASTSPIKE, S_NOTREF = range
 #: columns of the group table: spike-space offset, size, recorded (1/0)
 G_OFFSET, G_SIZE, G_RECORD = range(3)
 #: columns of the pathway table
-P_SOURCE, P_NSYN, P_SYNBASE, P_PTRBASE, P_QBASE, P_NBINS, P_CAP, P_QNBASE = range(8)
+P_SOURCE, P_NSYN, P_PTRBASE, P_QBASE, P_NBINS, P_CAP, P_QNBASE = range(7)
 #: memory cells the kernel writes every step
 T_CELL, STEP_CELL = 0, 1
 
