@@ -20,7 +20,6 @@ Outputs in ``DIR`` (default ``results/adaptation``), each written atomically: ``
 ``adaptation.png`` (B's count and the FF → B weights over time) and ``traces.npz``.
 """
 
-import json
 import sys
 from dataclasses import asdict
 from pathlib import Path
@@ -30,12 +29,13 @@ import numpy as np
 from neurodrone_common.atomic import atomic_write
 from neurodrone_common.cli import ArgumentParser
 from models.experiments import table1
-from models.experiments.outputs import pyplot
+from models.experiments.outputs import pyplot, save_figure
 from models.experiments.paper_numbers import PAPER_TABLE_I, TABLE_I_CONDITIONS as CONDITIONS
 from models.experiments.paper_numbers import TABLE_I_CONTROLLERS as CONTROLLERS, set_point_label
 from models.experiments.table1 import (ENGINES, LEAD_IN_S, PROTOCOLS, QUICK_LEAD_IN_S, QUICK_SEGMENT_S, SEGMENT_S,
                                        SET_POINTS_DEG, STEADY_WINDOW_S, AdaptationError, Trace, build_controller,
                                        run_cpu_trial, run_snn_trial, segment_rmse, steady_state_error)
+from models.loop.trials import write_json_atomic, write_npz_atomic
 
 __all__ = [
     "SET_POINTS_DEG",
@@ -126,10 +126,10 @@ def run_experiment(out_dir, quick=False, seed=0, set_points_deg=SET_POINTS_DEG, 
         "controller_parameters": asdict(ControllerParameters()),
         "differences_from_paper": table1.differences_from_paper(protocol),
     }
-    _write_json(out_dir / "results.json", results)
-    _write_text(out_dir / "table.md", format_table(results))
+    write_json_atomic(out_dir / "results.json", results)
+    atomic_write(out_dir / "table.md", format_table(results))
     arrays = {f"{c}__{k}__{name}": value for (c, k), tr in traces.items() for name, value in tr.arrays().items()}
-    atomic_write(out_dir / "traces.npz", lambda f: np.savez_compressed(f, **arrays))
+    write_npz_atomic(out_dir / "traces.npz", arrays)
     _plot_roll(out_dir / "roll.png", traces)
     _plot_adaptation(out_dir / "adaptation.png", traces)
     return results
@@ -186,19 +186,6 @@ def format_table(results):
 
 
 # --- output ----------------------------------------------------------------------------------------
-def _write_json(path, data):
-    text = json.dumps(data, indent=1, sort_keys=True)
-    atomic_write(path, lambda f: f.write(text.encode("utf-8")))
-
-
-def _write_text(path, text):
-    atomic_write(path, lambda f: f.write(text.encode("utf-8")))
-
-
-def _save_figure(fig, path):
-    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
-
-
 def _plot_roll(path, traces):
     plt = pyplot()
 
@@ -218,8 +205,7 @@ def _plot_roll(path, traces):
                 ax.set_xlabel("time (s)")
     axes[0, 0].legend(loc="upper right", fontsize=8)
     fig.tight_layout()
-    _save_figure(fig, path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _plot_adaptation(path, traces):
@@ -244,8 +230,7 @@ def _plot_adaptation(path, traces):
         ax.legend(fontsize=8, loc="upper left")
     axes[0].set_title("adaptive SNN PD: tracking error, B's activity and the FF → B weights", fontsize=10)
     fig.tight_layout()
-    _save_figure(fig, path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 # --- command line ----------------------------------------------------------------------------------

@@ -227,10 +227,6 @@ RUNNERS = {"tracking": run_tracking, "hand_turns": run_hand_turns, "table1": run
            "core_map": run_core_map, "sensitivity": run_sensitivity}
 
 
-def _write_text_atomic(path, text):
-    atomic_write(path, text)
-
-
 def _load_results(path, mode):
     try:
         data = json.loads(Path(path).read_text(encoding="utf-8"))
@@ -285,7 +281,7 @@ def _run_experiments(args, ctx, mode, results_path):
         results.setdefault("code_versions", {})[name] = sorted(ctx.code_versions)
         ctx.code_versions = set()
         write_json_atomic(results_path, results)
-        _write_text_atomic(ctx.out / "report.md", render_report(results))
+        atomic_write(ctx.out / "report.md", render_report(results))
         if name == "tracking":
             print_tracking(results["tracking"])
     print(f"wrote {results_path} and {ctx.out / 'report.md'} in {time.perf_counter() - started:.0f} s")
