@@ -351,8 +351,7 @@ def read_synaptic_input(syn, compartment, namespace, source_dynamic, target_dyna
             group = syn.source if suffix == "_pre" else syn.target
             base = group.source if isinstance(group, b2.Subgroup) else group
             var = name[: -len(suffix)]
-            dyn = source_dynamic if suffix == "_pre" else target_dynamic
-            if var in dyn:
+            if suffix == "_pre" and var in source_dynamic:  # (the target's changing state: refused above)
                 raise _Dynamic(name)
             values = np.asarray(base.variables[var].get_value(), dtype=float)
             return values[i if suffix == "_pre" else j] if values.ndim else float(values)
@@ -392,4 +391,4 @@ def _reads_target_state(name, syn, target_dynamic):
 
 
 class _Dynamic(Exception):
-    """An identifier of a weight expression that changes during the run."""
+    """An identifier of a weight expression that changes during the run (a variable of the source)."""

@@ -167,3 +167,24 @@ def voltage_dependent_synapse():
     syn.connect(j="i")
     syn.w = 0.3
     return Network(collect())
+
+
+def presynaptic_voltage_weight():
+    """A synapse that adds the source neuron's voltage, a graded spike: ``v_post += 0.2*v_pre``."""
+    inputs = PoissonGroup(5, rates=100 * Hz)
+    first = NeuronGroup(5, "dv/dt = -v/(10*ms) : 1", threshold="v > 1", reset="v = 0", method="exact")
+    second = NeuronGroup(5, "dv/dt = -v/(10*ms) : 1", threshold="v > 1", reset="v = 0", method="exact")
+    drive = Synapses(inputs, first, on_pre="v_post += 0.6")
+    drive.connect(j="i")
+    graded = Synapses(first, second, on_pre="v_post += 0.2*v_pre")
+    graded.connect(j="i")
+    return Network(collect())
+
+
+def self_scaling_synapse():
+    """A synapse whose only addition scales with the target's voltage: ``v_post += 0.5*v_post``."""
+    inputs = PoissonGroup(5, rates=100 * Hz)
+    neurons = NeuronGroup(5, "dv/dt = -v/(10*ms) : 1", threshold="v > 1", reset="v = 0", method="exact")
+    syn = Synapses(inputs, neurons, on_pre="v_post += 0.5*v_post")
+    syn.connect(j="i")
+    return Network(collect())

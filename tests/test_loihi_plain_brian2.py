@@ -100,6 +100,17 @@ def test_a_synaptic_addition_that_reads_the_target_voltage_is_refused_by_name():
                for _, term, message in found), found
 
 
+def test_a_weight_that_reads_the_source_or_the_target_voltage_is_refused_once_by_name():
+    """The source's changing voltage is a graded spike; the target's own voltage is no stored
+    weight even as the only addition: each refused with one finding naming the term and why."""
+    for name, term, why in (("presynaptic_voltage_weight", "v_pre", "changes during the run"),
+                            ("self_scaling_synapse", "v_post", "target's own state")):
+        result = checked(name)
+        found = [(t, m) for _, t, m in refusals(result) if term in m]
+        assert not result.fits, name
+        assert len(found) == 1 and term in str(found[0][0]) and why in found[0][1], (name, refusals(result))
+
+
 def test_constant_drive_per_neuron_becomes_biases_and_the_reset_a_shifted_rest():
     result = checked("shifted_rest_with_drive")
     assert result.fits and refusals(result) == []
