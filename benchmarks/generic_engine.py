@@ -20,8 +20,9 @@ open loop the same way (its own kernel: :mod:`models.engine.fast_controller`).
 """
 
 import sys
-import time
 from pathlib import Path
+
+from benchmarks._timing import best_value, wall_time
 
 __all__ = ["run"]
 
@@ -51,12 +52,12 @@ def _brian2_steps_per_s(target, duration_s, repeats):
         network.add(monitor)
         network.store("start")
         network.run(1 * b2.ms, namespace=namespace)  # compiles (Cython) and warms the caches
-        best = float("inf")
-        for _ in range(repeats):
+
+        def timed_run():
             network.restore("start")
-            start = time.perf_counter()
-            network.run(duration_s * b2.second, namespace=namespace)
-            best = min(best, time.perf_counter() - start)
+            return wall_time(lambda: network.run(duration_s * b2.second, namespace=namespace))
+
+        best, _ = best_value(repeats, timed_run)
         spikes = (np.asarray(monitor.i[:]), np.asarray(monitor.t[:] / b2.second))
     finally:
         b2.prefs.codegen.target = previous
@@ -72,16 +73,13 @@ def _engine_steps_per_s(duration_s, repeats):
     configure_brian("numpy")
     b2.seed(1)
     network, namespace = _network()
-    start = time.perf_counter()
-    engines = [compile_network(network, namespace=namespace) for _ in range(repeats + 1)]
-    compile_s = (time.perf_counter() - start) / len(engines)
+    engines = []
+    compile_s = wall_time(lambda: engines.extend(compile_network(network, namespace=namespace)
+                                                 for _ in range(repeats + 1))) / (repeats + 1)
     engines[0].run(1e-3)  # the Numba cache load
-    best, spikes = float("inf"), None
-    for engine in engines[1:]:
-        start = time.perf_counter()
-        out = engine.run(duration_s)
-        best = min(best, time.perf_counter() - start)
-        spikes = out[engine.group_names[0]]
+    outs = []
+    best = min(wall_time(lambda engine=engine: outs.append(engine.run(duration_s))) for engine in engines[1:])
+    spikes = outs[-1][engines[-1].group_names[0]]
     return duration_s / engines[0].dt_s / best, compile_s, spikes
 
 
@@ -110,23 +108,18 @@ def _vision_rows(duration_s):
                                       name=f"bench_{name}") for name in engine.group_names}
     snn.network.add(*monitors.values())
     snn.network.store("initial")
-    start = time.perf_counter()
-    estimate_angles_snn(events, width, height, network=snn)
-    brian_s = time.perf_counter() - start
+    brian_s = wall_time(lambda: estimate_angles_snn(events, width, height, network=snn))
     steps = int(round(float(snn.network.t / b2.second) / engine.dt_s))
     m = monitors["hough_input"]
     inputs = {"hough_input": (np.asarray(m.i[:]), np.asarray(m.t[:] / b2.second),
                               {"event_count": np.asarray(m.event_count[:])})}
     spare.run(1e-3, inputs=inputs)  # the Numba cache load
-    start = time.perf_counter()
-    out = engine.run(steps * engine.dt_s, inputs=inputs)
-    generic_s = time.perf_counter() - start
+    out = {}
+    generic_s = wall_time(lambda: out.update(engine.run(steps * engine.dt_s, inputs=inputs)))
     same = all(_same(out[name], (np.asarray(monitors[name].i[:]), np.asarray(monitors[name].t[:] / b2.second)),
                      engine.dt_s) for name in engine.group_names)
     estimate_angles_fast(events[:100], width, height)  # its cache load
-    start = time.perf_counter()
-    estimate_angles_fast(events, width, height)
-    kernel_s = time.perf_counter() - start
+    kernel_s = wall_time(lambda: estimate_angles_fast(events, width, height))
     note = (f"vision network (ruler), open loop, {steps} steps of a 1200 °/s horizon + 20 k noise events/s; "
             f"spikes of every layer {'equal to' if same else 'DIFFERENT from'} Brian2 NumPy's; generic: the input "
             "layer's recorded spikes given, the fast kernel: the events fed")
@@ -171,14 +164,11 @@ def _controller_rows(duration_s):
     monitors = {name: b2.SpikeMonitor(next(o for o in brian.network.objects if o.name == name), name=f"bench_{name}")
                 for name in engine.group_names}
     brian.network.add(*monitors.values())
-    start = time.perf_counter()
-    brian.run(duration_s)
-    brian_s = time.perf_counter() - start
+    brian_s = wall_time(lambda: brian.run(duration_s))
     inputs = {name: (np.asarray(monitors[name].i[:]), np.asarray(monitors[name].t[:] / b2.second))
               for name in engine.input_names}
-    start = time.perf_counter()
-    out = engine.run(duration_s, inputs=inputs)
-    generic_s = time.perf_counter() - start
+    out = {}
+    generic_s = wall_time(lambda: out.update(engine.run(duration_s, inputs=inputs)))
     same = all(_same(out[name], (np.asarray(monitors[name].i[:]), np.asarray(monitors[name].t[:] / b2.second)),
                      engine.dt_s) for name in engine.group_names) and all(
         np.array_equal(engine.state(syn.name, "w"), np.asarray(syn.w[:]))
@@ -188,9 +178,7 @@ def _controller_rows(duration_s):
     warm.run(0.01)  # its cache load
     fast = build_fast_controller(record=False)
     fast.add_host_operation(host_of(fast))
-    start = time.perf_counter()
-    fast.run(duration_s)
-    kernel_s = time.perf_counter() - start
+    kernel_s = wall_time(lambda: fast.run(duration_s))
     steps = int(round(duration_s / engine.dt_s))
     note = (f"adaptive spiking PD controller, open loop, {steps} steps, random inputs every command period; spikes "
             f"of every group and the plastic weights {'equal to' if same else 'DIFFERENT from'} Brian2 NumPy's; "
