@@ -159,11 +159,13 @@ def poisson_input_magic():
     print(f"{len(neurons)} neurons, {drive.N} Poisson sources each, recorded by {monitor.name}")
 
 
-def voltage_dependent_synapse():
-    """A synapse whose second addition scales with the target's voltage: ``v_post += 0.5*v_post``."""
+def voltage_dependent_synapse(after_a_weight=True):
+    """A synapse whose addition scales with the target's voltage, ``v_post += 0.5*v_post``: the
+    second, after ``v_post += w``, or with ``after_a_weight=False`` the only one."""
     inputs = PoissonGroup(5, rates=100 * Hz)
     neurons = NeuronGroup(5, "dv/dt = -v/(10*ms) : 1", threshold="v > 1", reset="v = 0", method="exact")
-    syn = Synapses(inputs, neurons, "w : 1", on_pre="v_post += w\nv_post += 0.5*v_post")
+    on_pre = "v_post += w\nv_post += 0.5*v_post" if after_a_weight else "v_post += 0.5*v_post"
+    syn = Synapses(inputs, neurons, "w : 1", on_pre=on_pre)
     syn.connect(j="i")
     syn.w = 0.3
     return Network(collect())
@@ -178,13 +180,4 @@ def presynaptic_voltage_weight():
     drive.connect(j="i")
     graded = Synapses(first, second, on_pre="v_post += 0.2*v_pre")
     graded.connect(j="i")
-    return Network(collect())
-
-
-def self_scaling_synapse():
-    """A synapse whose only addition scales with the target's voltage: ``v_post += 0.5*v_post``."""
-    inputs = PoissonGroup(5, rates=100 * Hz)
-    neurons = NeuronGroup(5, "dv/dt = -v/(10*ms) : 1", threshold="v > 1", reset="v = 0", method="exact")
-    syn = Synapses(inputs, neurons, on_pre="v_post += 0.5*v_post")
-    syn.connect(j="i")
     return Network(collect())

@@ -103,9 +103,10 @@ def test_a_synaptic_addition_that_reads_the_target_voltage_is_refused_by_name():
 def test_a_weight_that_reads_the_source_or_the_target_voltage_is_refused_once_by_name():
     """The source's changing voltage is a graded spike; the target's own voltage is no stored
     weight even as the only addition: each refused with one finding naming the term and why."""
-    for name, term, why in (("presynaptic_voltage_weight", "v_pre", "changes during the run"),
-                            ("self_scaling_synapse", "v_post", "target's own state")):
-        result = checked(name)
+    for name, kwargs, term, why in (("presynaptic_voltage_weight", {}, "v_pre", "changes during the run"),
+                                    ("voltage_dependent_synapse", {"after_a_weight": False}, "v_post",
+                                     "target's own state")):
+        result = checked(name, **kwargs)
         found = [(t, m) for _, t, m in refusals(result) if term in m]
         assert not result.fits, name
         assert len(found) == 1 and term in str(found[0][0]) and why in found[0][1], (name, refusals(result))
