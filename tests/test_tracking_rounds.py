@@ -1,4 +1,8 @@
-"""The tracking sweep's rounds past 1200 °/s: running next speeds ahead changes no table entry."""
+"""The tracking sweep past 1200 °/s: each path's next speed follows its last result, and the order in
+which trials finish (one worker or several) changes neither the trials run nor the table."""
+
+import random
+from collections import deque
 
 import pytest
 
@@ -6,15 +10,20 @@ from models.experiments import tracking
 
 
 class FakeContext:
-    """A context whose trials lose the line at and above a set speed per path (no Dask, no rig)."""
+    """A context whose trials lose the line at and above a set speed per path (no Dask, no rig).
+
+    Its sweep runs like :func:`models.loop.sweeps.run_sweep`: follow-ups join ahead of the trials not yet
+    started; ``parallel`` trials are in flight at once and finish in an order drawn from ``seed``
+    (several workers whose trials take different times)."""
 
     quick = False
     seed = 0
     engine = "fast"
 
-    def __init__(self, tmp_path, lose_at, parallel, base_losses=()):
+    def __init__(self, tmp_path, lose_at, parallel, base_losses=(), order_seed=0):
         self.out, self.lose_at, self.parallel, self.base_losses = tmp_path, lose_at, parallel, set(base_losses)
-        self.ran, self.rounds = [], 0
+        self.order = random.Random(order_seed)
+        self.ran, self.sweeps = [], 0
 
     def parallel_trials(self):
         return self.parallel
@@ -22,42 +31,58 @@ class FakeContext:
     def arrays(self, spec):
         return None
 
-    def sweep(self, specs, description):
-        self.rounds += 1
-        results = []
-        for spec in specs:
-            config = spec.params["config"]
-            path, speed = config["path"], int(config["disk"]["speed_deg_s"])
-            self.ran.append((path, speed))
-            lost = speed >= self.lose_at[path] or (path, speed) in self.base_losses
-            tracking_metrics = {"rmse_deg": float(speed) / 100.0, "lost_track": lost, "shift_s": 0.0,
-                                "drone_speed_deg_s": speed, "disk_speed_deg_s": speed, "modulo_deg": 180.0,
-                                "window_s": 5.0}
-            results.append({"key": spec.key, "summary": {"tracking": tracking_metrics, "latencies": {},
-                                                        "n_events": 0, "wall_s": 0.0, "duration_s": 10.0}})
+    def _result(self, spec):
+        path, speed = tracking.trial_path_speed(spec)
+        self.ran.append((path, speed))
+        lost = speed >= self.lose_at[path] or (path, speed) in self.base_losses
+        tracking_metrics = {"rmse_deg": float(speed) / 100.0, "lost_track": lost, "shift_s": 0.0,
+                            "drone_speed_deg_s": speed, "disk_speed_deg_s": speed, "modulo_deg": 180.0,
+                            "window_s": 5.0}
+        return {"key": spec.key, "summary": {"tracking": tracking_metrics, "latencies": {},
+                                            "n_events": 0, "wall_s": 0.0, "duration_s": 10.0}}
+
+    def sweep(self, specs, description, follow_up=None):
+        self.sweeps += 1
+        waiting, running, results = deque(specs), [], []
+        while waiting or running:
+            while waiting and len(running) < self.parallel:
+                running.append(waiting.popleft())
+            spec = running.pop(self.order.randrange(len(running)))  # one of the running trials ends
+            result = self._result(spec)
+            results.append(result)
+            if follow_up is not None:
+                waiting.extendleft(reversed(list(follow_up(spec, result))))
         return results
 
 
 def _tables(tmp_path, parallel, **kwargs):
     ctx = FakeContext(tmp_path, parallel=parallel, **kwargs)
     out = tracking.run_tracking(ctx)
-    return {p: {s: row["lost_track"] for s, row in out[p].items()} for p in tracking.PATHS}, ctx.ran, ctx.rounds
+    return {p: {s: row["lost_track"] for s, row in out[p].items()} for p in tracking.PATHS}, ctx.ran, ctx.sweeps
 
 
-@pytest.mark.parametrize("parallel", [2, 3, 8])
-def test_running_speeds_ahead_gives_the_table_of_one_speed_per_round(tmp_path, parallel):
+@pytest.mark.parametrize("parallel, order_seed", [(2, 0), (2, 1), (3, 2), (8, 3)])
+def test_any_number_of_workers_runs_the_same_trials_and_gives_the_same_table(tmp_path, parallel, order_seed):
     lose_at = {"snn": 1400, "cpu": 2000}
-    one, ran_one, rounds_one = _tables(tmp_path / "one", 1, lose_at=lose_at)
-    many, ran_many, rounds_many = _tables(tmp_path / "many", parallel, lose_at=lose_at)
+    one, ran_one, sweeps_one = _tables(tmp_path / "one", 1, lose_at=lose_at)
+    many, ran_many, sweeps_many = _tables(tmp_path / "many", parallel, lose_at=lose_at, order_seed=order_seed)
     assert many == one
-    # one speed per round: the base speeds, then each path up to its first loss and no further
+    # the base speeds, then each path one speed at a time up to its first loss and no further
     assert sorted(int(s) for s in one["snn"]) == list(tracking.BASE_SPEEDS_DEG_S) + [1400]
     assert sorted(int(s) for s in one["cpu"]) == list(tracking.BASE_SPEEDS_DEG_S) + [1400, 1600, 1800, 2000]
-    assert len(ran_one) == 14 + 1 + 4
-    assert set(ran_one) <= set(ran_many)  # the speeds run ahead are extra trials, never missing ones
-    # the base round, (1400, 1400), then cpu alone: 1600, 1800, 2000 one per round, or two or more at once
-    assert rounds_one == 5
-    assert rounds_many == {2: 4, 3: 3, 8: 2}[parallel]
+    assert one["snn"]["1400"] is True and one["cpu"]["2000"] is True and one["cpu"]["1800"] is False
+    assert len(ran_one) == 14 + 1 + 4 and len(set(ran_one)) == len(ran_one)
+    assert sorted(ran_many) == sorted(ran_one)  # no trial run ahead and thrown away, none missing
+    assert sweeps_one == sweeps_many == 1  # one sweep: no rounds that wait for each other
+
+
+def test_one_worker_runs_the_chain_of_faster_speeds_first(tmp_path):
+    _, ran, _ = _tables(tmp_path, 1, lose_at={"snn": 1400, "cpu": 1800})
+    # the 1200 °/s trials first, each next speed as soon as the one before has kept the line
+    assert ran[:5] == [("snn", 1200), ("snn", 1400), ("cpu", 1200), ("cpu", 1400), ("cpu", 1600)]
+    assert ran[5] == ("cpu", 1800)
+    assert [speed for _, speed in ran[6:]] == sorted([s for s in tracking.BASE_SPEEDS_DEG_S if s < 1200] * 2,
+                                                     reverse=True)
 
 
 def test_a_loss_among_the_base_speeds_keeps_the_higher_base_speeds(tmp_path):
@@ -67,7 +92,13 @@ def test_a_loss_among_the_base_speeds_keeps_the_higher_base_speeds(tmp_path):
     assert sorted(int(s) for s in tables["cpu"]) == list(tracking.BASE_SPEEDS_DEG_S) + [1400, 1600]
 
 
-def test_the_highest_speed_bounds_the_rounds(tmp_path):
+def test_a_loss_at_the_top_base_speed_runs_nothing_faster(tmp_path):
+    tables, ran, _ = _tables(tmp_path, 2, lose_at={"snn": 1200, "cpu": 1400})
+    assert max(int(s) for s in tables["snn"]) == 1200 and max(int(s) for s in tables["cpu"]) == 1400
+    assert len(ran) == 14 + 1
+
+
+def test_the_highest_speed_bounds_the_chain(tmp_path):
     tables, ran, _ = _tables(tmp_path, 8, lose_at={"snn": 10_000, "cpu": 10_000})
     assert max(int(s) for s in tables["snn"]) == tracking.MAX_SPEED_DEG_S
     assert max(speed for _, speed in ran) == tracking.MAX_SPEED_DEG_S

@@ -163,9 +163,11 @@ class Context:
         # one Dask cluster for every sweep of this command (started by the first sweep that runs a trial)
         self.session = SweepSession(self.workers, self.scheduler)
 
-    def sweep(self, specs, description):
+    def sweep(self, specs, description, follow_up=None):
+        """Run ``specs`` (and the trials ``follow_up`` calls for: :func:`models.loop.sweeps.run_sweep`) on
+        the command's session; returns their results."""
         results = run_sweep(specs, self.trials_dir, progress=self.progress, description=description,
-                            session=self.session)
+                            session=self.session, follow_up=follow_up)
         self.code_versions.update(r.get("code_version", "unknown") for r in results)
         return results
 

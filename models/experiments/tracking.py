@@ -17,7 +17,8 @@ from models.loop.trials import closed_loop_spec
 
 __all__ = [
     "BASE_SPEEDS_DEG_S", "SPEED_STEP_DEG_S", "MAX_SPEED_DEG_S", "TRIAL_S", "WINDOW_S", "QUICK", "PATHS",
-    "PATH_NAMES", "tracking_row", "run_tracking", "rig_of", "rig_text", "tracking_findings", "run_hand_turns",
+    "PATH_NAMES", "tracking_row", "run_tracking", "trial_path_speed", "next_speed_trials", "rig_of", "rig_text",
+    "tracking_findings", "run_hand_turns",
 ]
 
 #: Disk speeds of Fig. 5 (°/s) [paper, "Experiments" and Fig. 5].
@@ -92,47 +93,49 @@ def tracking_row(result, ctx=None, spec=None):
 def run_tracking(ctx):
     """Fig. 5: RMSE against disk speed, both paths, until each loses the line.
 
-    Past 1200 °/s each path that still tracks gets its next speeds, one step at a time; with more
-    workers than such paths, a round runs several next speeds of a path at once (what a worker would
-    otherwise wait for), and only the speeds up to the path's first loss enter the table: the table
-    is the same as with one speed per round.
+    One sweep: the base speeds (fastest first), and past 1200 °/s each path that still tracks at
+    its highest speed so far gets the next speed (:func:`next_speed_trials`, the sweep's
+    follow-up), one step at a time, up to its first loss. The sweep runs such a next speed ahead
+    of the base trials not yet started, so that the chain of faster speeds, each waiting on the
+    one before, runs beside the base speeds instead of in rounds after them. Which trials run
+    depends only on their results, so the table is the same on any number of workers.
     """
     table = {path: {} for path in PATHS}
-    specs_by = {}
+    rows = {}
     speeds = [int(QUICK["speed_deg_s"])] if ctx.quick else list(BASE_SPEEDS_DEG_S)
-    pending = [(path, speed) for speed in speeds for path in PATHS]
-    while pending:
-        specs = [_tracking_spec(ctx, path, speed) for path, speed in pending]
-        results = ctx.sweep(specs, f"tracking ({len(specs)} trials)")
-        lost = set()
-        for (path, speed), spec, result in sorted(zip(pending, specs, results), key=lambda r: r[0][1]):
-            if path in lost:  # a speed run ahead, past the path's first loss beyond the base speeds
-                continue
-            table[path][str(speed)] = tracking_row(result, ctx, spec)
-            specs_by[(path, speed)] = spec
-            if table[path][str(speed)]["lost_track"] and speed > max(speeds):
-                lost.add(path)
-        if ctx.quick:
-            break
-        pending = _next_speeds(table, ctx.parallel_trials())
+
+    def follow_up(spec, result):
+        path, speed = trial_path_speed(spec)
+        rows[path, speed] = (spec, tracking_row(result, ctx, spec))
+        return [] if ctx.quick else next_speed_trials(ctx, spec, rows[path, speed][1], max(speeds))
+
+    specs = [_tracking_spec(ctx, path, speed) for speed in sorted(speeds, reverse=True) for path in PATHS]
+    ctx.sweep(specs, f"tracking ({len(specs)} trials and the speeds past {max(speeds)} °/s)", follow_up=follow_up)
+    specs_by = {}
+    for (path, speed), (spec, row) in sorted(rows.items(), key=lambda item: item[0][1]):
+        table[path][str(speed)] = row
+        specs_by[path, speed] = spec
     findings = tracking_findings(table)
     _figure_tracking_rmse(ctx, table)
     _figure_tracking_traces(ctx, table, specs_by)
     return {**table, "findings": findings, "rig": rig_of(next(iter(specs_by.values())))}
 
 
-def _next_speeds(table, parallel):
-    """The next round's (path, speed) trials: each still-tracking path's next speeds, ``parallel`` in all."""
-    going = []
-    for path in PATHS:
-        top = max(int(s) for s in table[path])
-        if not table[path][str(top)]["lost_track"]:
-            going.append((path, top))
-    if not going:
+def trial_path_speed(spec):
+    """(path, disk speed (°/s, int)) of a tracking trial's spec."""
+    config = spec.params["config"]
+    return config["path"], int(config["disk"]["speed_deg_s"])
+
+
+def next_speed_trials(ctx, spec, row, top_base_speed):
+    """The trial that a finished tracking trial calls for: the next speed of its path when the trial
+    ran at or past ``top_base_speed`` (°/s), kept the line (``row["lost_track"]`` false) and the
+    next speed is at most :data:`MAX_SPEED_DEG_S`; else none."""
+    path, speed = trial_path_speed(spec)
+    following = speed + SPEED_STEP_DEG_S
+    if speed < top_base_speed or row["lost_track"] or following > MAX_SPEED_DEG_S:
         return []
-    per_path = max(1, -(-int(parallel) // len(going)))  # ceil: fill the workers
-    return [(path, top + k * SPEED_STEP_DEG_S) for path, top in going for k in range(1, per_path + 1)
-            if top + k * SPEED_STEP_DEG_S <= MAX_SPEED_DEG_S]
+    return [_tracking_spec(ctx, path, following)]
 
 
 def rig_of(spec):

@@ -7,12 +7,17 @@ A command that runs several sweeps keeps one cluster for all of them in a :class
 (started at its first sweep that has trials to run, closed when the session ends). Before local
 workers start, :func:`warm_up` runs each kind of trial briefly in this process (with a helper
 compiling on the second core, :mod:`models.loop.compile_ahead`), so that the workers fork with
-the kernels in memory. A tqdm bar counts the simulated seconds of the finished trials, and
+the kernels in memory. A trial may call for more trials when it finishes (``follow_up``: the
+next speed of a path that still tracks); those run ahead of the trials not yet started, and
+no more trials are handed to Dask than it has workers, so such a chain runs beside the other
+trials rather than in rounds after them. A tqdm bar counts the simulated seconds of the finished trials, and
 shows trials done / total. The trials themselves, their files and keys: :mod:`models.loop.trials`.
 """
 
 import os
 import sys
+
+from collections import deque
 
 from models.loop import compile_ahead, trials
 from models.loop.trials import (CLOSED_LOOP_RUNNERS, TrialError, execute_trial, folder_lock, load_result)
@@ -26,13 +31,14 @@ __all__ = ["run_sweep", "SweepSession", "warm_up", "WARM_UP_S", "WORKER_START_ME
 TRIAL_SUBMISSIONS = 3
 
 
-def run_sweep(specs, out_dir, *, workers=None, scheduler=None, progress=True, description="trials", session=None):
-    """Run the trials whose results are missing; return every trial's result, in ``specs`` order.
+def run_sweep(specs, out_dir, *, workers=None, scheduler=None, progress=True, description="trials", session=None,
+              follow_up=None):
+    """Run the trials whose results are missing; return every trial's result.
 
     Parameters
     ----------
     specs : sequence of TrialSpec
-        Trials of the sweep (duplicates run once).
+        Trials of the sweep (duplicates run once), run in this order where no result exists.
     out_dir : str or path-like
         Sweep folder; results go to ``<out_dir>/<experiment>/<key>.json``.
     workers : int, optional
@@ -47,11 +53,21 @@ def run_sweep(specs, out_dir, *, workers=None, scheduler=None, progress=True, de
     session : SweepSession, optional
         Run on this session's cluster (kept open for the next sweeps); ``workers`` and
         ``scheduler`` are then the session's.
+    follow_up : callable, optional
+        ``follow_up(spec, result)`` returns the trials (a sequence of TrialSpec, maybe empty) that
+        one finished trial calls for, such as the next speed of a path that still tracks; it is
+        called once for each trial of the sweep, its result read from disk or just run. The trials
+        it returns join the sweep ahead of those not yet started, so that a chain of trials that
+        wait on each other runs beside the independent ones instead of after them: no more than
+        one trial per worker is handed to Dask at a time, so the chain's next trial takes the next
+        free worker. Which trials run depends only on their results, never on the order in which
+        they finish.
 
     Returns
     -------
     list of dict
-        The results (see :func:`execute_trial`).
+        The results (see :func:`execute_trial`): one per spec of ``specs``, in their order, then
+        those of the follow-up trials (not among ``specs``) in the order they were called for.
     """
     specs = list(specs)
     if session is not None:
@@ -59,63 +75,103 @@ def run_sweep(specs, out_dir, *, workers=None, scheduler=None, progress=True, de
     if workers is not None and int(workers) < 0:
         raise TrialError(f"run_sweep.workers: must be >= 0 (got {workers})")
     out_dir = str(out_dir)
-    by_key = {}
+    plan = _Plan(out_dir, follow_up)
     for spec in specs:
-        by_key.setdefault(spec.key, spec)
-    results = {}
-    for key, spec in by_key.items():
-        done = load_result(out_dir, spec)
-        if done is not None:
-            results[key] = done
-    missing = [spec for key, spec in by_key.items() if key not in results]
-    sim_ms = {key: int(round(float(spec.sim_seconds) * 1000)) for key, spec in by_key.items()}
+        plan.add(spec)
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=sum(sim_ms.values()) / 1000.0, unit="sim s", desc=description, dynamic_ncols=True,
+        bar = tqdm(total=plan.total_sim_s(), unit="sim s", desc=description, dynamic_ncols=True,
                    bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} sim s "
                               "[{elapsed}<{remaining}] {postfix}")
 
     def show():
         if bar is not None:
-            bar.n = sum(sim_ms[k] for k in results) / 1000.0
-            bar.set_postfix_str(f"trials {len(results)}/{len(by_key)}")  # refreshes the bar
+            bar.total = plan.total_sim_s()
+            bar.n = plan.done_sim_s()
+            bar.set_postfix_str(f"trials {len(plan.results)}/{len(plan.specs)}")  # refreshes the bar
 
+    plan.on_change = show
     show()
-
-    def finished(result):
-        results[result["key"]] = result
-        show()
-
     try:
-        if missing:
+        if plan.waiting:
             with folder_lock(out_dir, "this sweep"):
                 # a sweep that held the lock before us may have finished some of these meanwhile
-                missing = [spec for spec in missing if _take_finished(out_dir, spec, results)]
-                show()
-                if missing and scheduler is None and workers == 0:
-                    for spec in missing:
-                        finished(execute_trial(spec.to_dict(), out_dir))
-                elif missing and session is not None:
-                    _run_on_client(session.client(missing), missing, out_dir, finished)
-                elif missing:  # a session of its own, with no more workers than trials
-                    own_workers = int(workers) if workers else min(len(missing), os.cpu_count() or 1)
+                plan.take_finished()
+                if plan.waiting and scheduler is None and workers == 0:
+                    while plan.waiting:
+                        plan.finished(execute_trial(plan.waiting.popleft().to_dict(), out_dir))
+                elif plan.waiting and session is not None:
+                    client = session.client(list(plan.waiting))
+                    _run_on_client(client, session.parallel_trials(), plan, out_dir)
+                elif plan.waiting:  # a session of its own, with no more workers than trials
+                    own_workers = int(workers) if workers else min(len(plan.waiting), os.cpu_count() or 1)
                     with SweepSession(own_workers, scheduler) as own:
-                        _run_on_client(own.client(missing), missing, out_dir, finished)
+                        client = own.client(list(plan.waiting))
+                        _run_on_client(client, own.parallel_trials(), plan, out_dir)
     finally:
         if bar is not None:
             bar.close()
-    return [results[spec.key] for spec in specs]
+    asked = {spec.key for spec in specs}
+    return [plan.results[spec.key] for spec in specs] + [plan.results[key] for key in plan.specs if key not in asked]
 
 
-def _take_finished(out_dir, spec, results):
-    """False (and the result taken) when the trial's result exists now; True when it must run."""
-    done = load_result(out_dir, spec)
-    if done is None:
-        return True
-    results[spec.key] = done
-    return False
+class _Plan:
+    """The trials of one sweep: all of them by key (in the order they joined), their results so
+    far, and those waiting to run (follow-ups at the front)."""
+
+    def __init__(self, out_dir, follow_up):
+        self.out_dir, self.follow_up = out_dir, follow_up
+        self.specs, self.results, self.waiting = {}, {}, deque()
+        self.on_change = None
+
+    def add(self, spec, front=None):
+        """Let ``spec`` join (once): its result is read from disk if it exists, else it waits
+        (at the end, or appended to ``front`` when given)."""
+        if spec.key in self.specs:
+            return
+        self.specs[spec.key] = spec
+        done = load_result(self.out_dir, spec)
+        if done is not None:
+            self._accept(spec, done)
+        elif front is not None:
+            front.append(spec)
+        else:
+            self.waiting.append(spec)
+
+    def _accept(self, spec, result):
+        self.results[spec.key] = result
+        if self.follow_up is None:
+            return
+        front = []
+        for more in self.follow_up(spec, result):
+            self.add(more, front)
+        self.waiting.extendleft(reversed(front))  # ahead of the trials not yet started, in their order
+
+    def finished(self, result):
+        """A trial's result, just run."""
+        self._accept(self.specs[result["key"]], result)
+        if self.on_change is not None:
+            self.on_change()
+
+    def take_finished(self):
+        """The waiting trials whose results exist now (another sweep wrote them) are taken."""
+        waiting, self.waiting = list(self.waiting), deque()
+        for spec in waiting:
+            done = load_result(self.out_dir, spec)
+            if done is None:
+                self.waiting.append(spec)
+            else:
+                self._accept(spec, done)
+        if self.on_change is not None:
+            self.on_change()
+
+    def total_sim_s(self):
+        return sum(float(spec.sim_seconds) for spec in self.specs.values())
+
+    def done_sim_s(self):
+        return sum(float(self.specs[key].sim_seconds) for key in self.results)
 
 
 def _import_brian_plugin_class():
@@ -267,7 +323,9 @@ class SweepSession:
                 cluster.close()
 
 
-def _run_on_client(client, missing, out_dir, finished):
+def _run_on_client(client, parallel, plan, out_dir):
+    """Run ``plan``'s waiting trials on ``client``, at most ``parallel`` handed to Dask at a time
+    (so that follow-ups, which join at the front, take the next free worker)."""
     from dask.distributed import KilledWorker, as_completed
 
     spec_of = {}
@@ -281,7 +339,13 @@ def _run_on_client(client, missing, out_dir, finished):
         spec_of[future.key] = spec
         return future
 
-    pending = as_completed([submit(spec) for spec in missing])
+    pending = as_completed()
+
+    def fill():
+        while plan.waiting and pending.count() < parallel:
+            pending.add(submit(plan.waiting.popleft()))
+
+    fill()
     for future in pending:
         try:
             result = future.result()
@@ -293,4 +357,5 @@ def _run_on_client(client, missing, out_dir, finished):
                                  f"process died under it in {submissions[spec.key]} submissions ({error})") from None
             pending.add(submit(spec))
             continue
-        finished(result)
+        plan.finished(result)
+        fill()
