@@ -57,30 +57,22 @@ def measure(workers, n_trials=N_TRIALS, trial_s=TRIAL_S, previous_start=False):
 
     ``previous_start``: workers spawned, no warm-up (the start-up before :func:`models.loop.sweeps.warm_up`).
     Keys: ``imports`` (this module's imports of the project), ``warm_up`` (:func:`models.loop.sweeps.warm_up`),
-    ``sweep`` (all of :func:`models.loop.sweeps.run_sweep`, the warm-up included) and ``loops`` (each
-    trial's own closed-loop wall time, from its summary).
+    ``cluster`` (the local cluster's start), ``sweep`` (all of :func:`models.loop.sweeps.run_sweep`, the
+    session's start included) and ``loops`` (each trial's own closed-loop wall time, from its summary).
     """
     start = time.perf_counter()
     import models.loop.sweeps as sweeps
     from models.engine import fast_vision  # noqa: F401  (what a sweep's process imports for its runner)
 
-    parts = {"imports": time.perf_counter() - start, "warm_up": 0.0}
-    warm_up = sweeps.warm_up
-
-    def timed_warm_up(specs):
-        begin = time.perf_counter()
-        done = 0 if previous_start else warm_up(specs)
-        parts["warm_up"] += time.perf_counter() - begin
-        return done
-
-    sweeps.warm_up = timed_warm_up
-    if previous_start:
-        sweeps.WORKER_START_METHOD = "spawn"
+    parts = {"imports": time.perf_counter() - start}
     specs = _specs(n_trials, trial_s)
-    with tempfile.TemporaryDirectory() as out:
+    session = sweeps.SweepSession(workers, warm_up_first=not previous_start,
+                                  start_method="spawn" if previous_start else None)
+    with tempfile.TemporaryDirectory() as out, session:
         begin = time.perf_counter()
-        results = sweeps.run_sweep(specs, out, workers=workers, progress=False)
+        results = sweeps.run_sweep(specs, out, progress=False, session=session)
         parts["sweep"] = time.perf_counter() - begin
+    parts.update(session.startup_s)
     parts["loops"] = [float(r["summary"]["wall_s"]) for r in results]
     return parts
 
@@ -101,6 +93,58 @@ def _measure_in_child(workers, n_trials, trial_s, previous_start=False):
     if done.returncode != 0:
         raise RuntimeError(f"the sweep failed (exit {done.returncode}): {done.stderr.strip()[-500:]}")
     return wall, json.loads(done.stdout.strip().splitlines()[-1])
+
+
+_PAIR_CHILD = """
+import json, os, sys, tempfile, time
+from benchmarks.sweeps import _specs
+from models.loop.trials import execute_trial
+if __name__ == "__main__":
+    trial_s, go = float(sys.argv[1]), sys.argv[2]
+    with tempfile.TemporaryDirectory() as out:
+        execute_trial(_specs(1, 0.05)[0].to_dict(), out)  # the kernels loaded before the timed trial
+        ready = go + "." + str(os.getpid())
+        open(ready, "w").close()
+        while not os.path.exists(go):  # both children start their trial together
+            time.sleep(0.005)
+        result = execute_trial(_specs(1, trial_s)[0].to_dict(), out)
+    print(json.dumps(result["summary"]["wall_s"]))
+"""
+
+
+def loop_beside_another(trial_s, copies):
+    """Loop wall times (s) of ``copies`` identical spiking-vision trials run at once, each in a process
+    of its own (no Dask): how much one trial slows down when another runs beside it on this machine."""
+    root = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as folder:
+        script = Path(folder) / "pair_child.py"
+        script.write_text(_PAIR_CHILD)
+        go = Path(folder) / "go"
+        children = [subprocess.Popen([sys.executable, str(script), str(trial_s), str(go)], cwd=root,
+                                     env=dict(os.environ, PYTHONPATH=str(root)), stdout=subprocess.PIPE,
+                                     stderr=subprocess.DEVNULL, text=True) for _ in range(copies)]
+        deadline = time.monotonic() + 300.0
+        while len(list(Path(folder).glob("go.*"))) < copies and time.monotonic() < deadline:
+            if any(child.poll() is not None for child in children):
+                break
+            time.sleep(0.01)
+        go.touch()
+        outs = [child.communicate(timeout=600)[0] for child in children]
+    if any(child.returncode != 0 for child in children):
+        raise RuntimeError("a trial of loop_beside_another failed")
+    return [float(out.strip().splitlines()[-1]) for out in outs]
+
+
+def _beside_row(trial_s):
+    alone = min(loop_beside_another(trial_s, 1)[0] for _ in range(2))
+    pair = loop_beside_another(trial_s, 2)
+    slowdown = sum(pair) / len(pair) / alone
+    return {"name": "sweep: one trial's loop beside another / alone", "value": slowdown, "unit": "x",
+            "goal": "1 (two free cores)",
+            "note": f"a {trial_s:g} s spiking-vision trial in a process of its own, alone (best of 2: {alone:.2f} s) and "
+                    f"two at once ({', '.join(f'{p:.2f}' for p in pair)} s), no Dask; two workers can be at most "
+                    f"{2 / slowdown:.2f}x one worker on this machine in this sitting, before any start-up; "
+                    f"load average {os.getloadavg()[0]:.1f}"}
 
 
 def tracking_sweep_wall(workers):
@@ -151,17 +195,19 @@ def run(quick=False):
         loops = sum(parts["loops"]) / workers
         if workers == 1:
             one_worker = (wall - loops, loops)  # the fixed part and the trials' loops of one worker
-        rest = parts["sweep"] - parts["warm_up"] - loops
+        rest = parts["sweep"] - parts["warm_up"] - parts["cluster"] - loops
         name = f"sweep: trials per minute, {workers} worker{'s' if workers > 1 else ''}"
         rows.append({
             "name": name + (" (reference: spawned workers, no warm-up)" if previous else ""),
             "value": rates[workers, previous], "unit": "trials/min", "goal": "reference" if previous else "",
             "note": f"{n_trials} spiking-vision trials of {trial_s:g} s on the compiled kernel, Dask local cluster; "
                     f"{wall:.1f} s from the process's start: Python and the imports "
-                    f"{wall - parts['sweep']:.1f} s, the warm-up {parts['warm_up']:.1f} s, the trials' loops "
+                    f"{wall - parts['sweep']:.1f} s, the warm-up {parts['warm_up']:.1f} s, the cluster's start "
+                    f"{parts['cluster']:.1f} s, the trials' loops "
                     f"{loops:.1f} s per worker ({min(parts['loops']):.1f}-{max(parts['loops']):.1f} s each), the "
-                    f"rest (cluster, workers' start, each trial's build and metrics, hand-over) {rest:.1f} s; "
+                    f"rest (each trial's build and metrics, hand-over, idle workers) {rest:.1f} s; "
                     f"{os.cpu_count()} cores, load average {load:.1f}"})
+    rows.append(_beside_row(trial_s))
     fixed, loops = one_worker
     rows.append({"name": "sweep: speed-up of 2 workers over 1", "value": rates[2, False] / rates[1, False], "unit": "x",
                  "goal": f">= {SPEED_UP_GOAL:g} on 2 free cores",

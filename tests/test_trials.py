@@ -248,6 +248,14 @@ def test_the_warm_up_runs_the_real_runner_and_writes_nothing(tmp_path, monkeypat
     assert not list(tmp_path.iterdir())
 
 
+def test_a_session_names_a_bad_start_method_and_has_not_started():
+    from models.loop.sweeps import SweepSession
+
+    with pytest.raises(TrialError, match="start_method.*threads"):
+        SweepSession(1, start_method="threads")
+    assert SweepSession(1).startup_s == {"warm_up": 0.0, "cluster": 0.0}
+
+
 def test_local_workers_fork_on_linux():
     import models.loop.sweeps as sweeps
 
@@ -263,6 +271,7 @@ def test_a_session_keeps_one_cluster_for_several_sweeps(tmp_path):
         with SweepSession(workers=1) as session:
             run_sweep(specs[:2], {str(tmp_path / "a")!r}, progress=False, session=session)
             assert session.parallel_trials() == 1
+            assert session.startup_s["cluster"] > 0 and session.startup_s["warm_up"] >= 0
             run_sweep(specs[2:], {str(tmp_path / "a")!r}, progress=False, session=session)
         run_sweep(specs[:2], {str(tmp_path / "b")!r}, workers=1, progress=False)
         run_sweep(specs[2:], {str(tmp_path / "b")!r}, workers=1, progress=False)

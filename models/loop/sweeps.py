@@ -16,6 +16,7 @@ shows trials done / total. The trials themselves, their files and keys: :mod:`mo
 
 import os
 import sys
+import time
 
 from collections import deque
 
@@ -269,12 +270,24 @@ class SweepSession:
         Worker processes of the local cluster; default one per core.
     scheduler : str, optional
         Address of an existing Dask scheduler; ``workers`` is then ignored.
+    warm_up_first : bool
+        Run :func:`warm_up` before the local workers start (default); False starts them at once
+        (each worker then loads or compiles the kernels itself).
+    start_method : {"fork", "spawn", "forkserver"}, optional
+        How local workers start; default :data:`WORKER_START_METHOD`.
     """
 
-    def __init__(self, workers=None, scheduler=None):
+    def __init__(self, workers=None, scheduler=None, *, warm_up_first=True, start_method=None):
         if workers is not None and int(workers) < 0:
             raise TrialError(f"SweepSession.workers: must be >= 0 (got {workers})")
+        if start_method not in (None, "fork", "spawn", "forkserver"):
+            raise TrialError(f"SweepSession.start_method: must be fork, spawn or forkserver (got {start_method!r})")
         self.workers, self.scheduler = workers, scheduler
+        self.warm_up_first = bool(warm_up_first)
+        self.start_method = start_method or WORKER_START_METHOD
+        #: Seconds the session's start took: ``warm_up`` (:func:`warm_up`) and ``cluster`` (the
+        #: cluster's and the client's start); both 0 until the session starts.
+        self.startup_s = {"warm_up": 0.0, "cluster": 0.0}
         self._cluster = self._client = None
 
     def __enter__(self):
@@ -294,13 +307,18 @@ class SweepSession:
             self._client = Client(self.scheduler)
         else:
             n_workers = int(self.workers) if self.workers else (os.cpu_count() or 1)
-            warm_up(missing)  # before the workers start: they fork from here with the kernels in memory
+            begin = time.perf_counter()
+            if self.warm_up_first:
+                warm_up(missing)  # before the workers start: they fork from here with the kernels in memory
+            self.startup_s["warm_up"] = time.perf_counter() - begin
+            begin = time.perf_counter()
             # (the setting stays for the cluster's life: a worker restarted after a crash forks too)
-            with dask.config.set({"distributed.worker.multiprocessing-method": WORKER_START_METHOD}):
+            with dask.config.set({"distributed.worker.multiprocessing-method": self.start_method}):
                 # dashboard on a free port (":0"): several sweeps on one machine do not collide on 8787
                 self._cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                                              dashboard_address=":0", silence_logs=40)
             self._client = Client(self._cluster)
+            self.startup_s["cluster"] = time.perf_counter() - begin
         self._client.register_plugin(_ImportBrianOnWorkers(), name="neurodrone-import-brian")
         return self._client
 
