@@ -19,6 +19,8 @@ def pyplot():
 
 
 def save_figure(fig, path):
+    """Write ``fig`` to ``path`` atomically (120 dpi, tight bounding box; the format from the file's
+    suffix) and close it, also when writing fails."""
     path = Path(path)
     try:
         atomic_write(path, lambda file: fig.savefig(file, dpi=120, bbox_inches="tight", format=path.suffix.lstrip(".")))

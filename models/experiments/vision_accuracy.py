@@ -48,13 +48,14 @@ from pathlib import Path
 
 import numpy as np
 
+from neurodrone_common.atomic import atomic_write
 from neurodrone_common.cli import ArgumentParser
 
 from models.experiments.vision_recordings import (RATE_TOLERANCE, SPIN_CONSISTENCY, STILL_RATE_LIMIT_DEG_S,
                                                   STILL_TOLERANCE_DEG, real_recordings_check, shared_data_dir,
                                                   spin_interval, still_check, wheel_check)
 from models.experiments.vision_report import (format_number, goals, json_ready, markdown_report, plot_sweep,
-                                              raw_against_cpu, real_goals, write_text)
+                                              raw_against_cpu, real_goals)
 from models.experiments.vision_runs import (ENGINES, HELD_GRID_US, LAG_STEP_US, MAX_LAG_US, SETTLE_S, SPEEDS_DEG_S,
                                             VisionAccuracyError, evaluate_speed, run_estimators, series_accuracy)
 
@@ -139,8 +140,8 @@ def main(argv=None):
                          "cleanup_rule": args.cleanup, "engine": args.engine},
               "sweep": rows, "real": real, "raw_against_cpu": raw_against_cpu(rows),
               "goals": [{"goal": t, "passed": p} for t, p in goals(rows) + real_goals(real)]}
-    write_text(out / "accuracy.json", json.dumps(json_ready(result), indent=1, allow_nan=False))
-    write_text(out / "accuracy.md", markdown_report(result))
+    atomic_write(out / "accuracy.json", json.dumps(json_ready(result), indent=1, allow_nan=False))
+    atomic_write(out / "accuracy.md", markdown_report(result))
     plot_sweep(out / "accuracy.png", rows, title=f"spiking network: {args.cleanup} clean-up")
     print(f"wrote {out / 'accuracy.json'}, {out / 'accuracy.md'}, {out / 'accuracy.png'}")
     return 0

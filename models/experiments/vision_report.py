@@ -2,13 +2,11 @@
 
 import numpy as np
 
-from neurodrone_common.atomic import atomic_write
-
-from models.experiments.outputs import pyplot
+from models.experiments.outputs import pyplot, save_figure
 from models.experiments.vision_recordings import STILL_TOLERANCE_DEG
 from models.experiments.vision_runs import SETTLE_S
 
-__all__ = ["goals", "raw_against_cpu", "real_goals", "format_number", "markdown_report", "write_text", "plot_sweep",
+__all__ = ["goals", "raw_against_cpu", "real_goals", "format_number", "markdown_report", "plot_sweep",
            "json_ready"]
 
 
@@ -143,11 +141,6 @@ def markdown_report(result):
     return "\n".join(lines) + "\n"
 
 
-def write_text(path, text):
-    """Write ``text`` to ``path`` atomically."""
-    atomic_write(path, text)
-
-
 def plot_sweep(path, rows, title=None):
     """Error (raw and after the lag), lag and coverage against speed, one line per estimator."""
     plt = pyplot()
@@ -174,8 +167,7 @@ def plot_sweep(path, rows, title=None):
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    atomic_write(path, lambda file: fig.savefig(file, dpi=100, format="png"))
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def json_ready(value):
