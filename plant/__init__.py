@@ -5,3 +5,7 @@ Angle convention of the whole project: degrees, counter-clockwise from the image
 (-180°, 180°] has the dark half of the disk on its left (left of the direction vector, as seen on
 screen).
 """
+
+from neurodrone_common import kernel_cache as _kernel_cache
+
+_kernel_cache.configure()  # Numba's cache: one folder per version of the sources
