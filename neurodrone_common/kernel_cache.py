@@ -9,7 +9,8 @@ kernel running the old votes.) Numba offers no dependency tracking for its cache
 project gives it a folder per version of the sources instead: :func:`configure` points
 ``NUMBA_CACHE_DIR`` at ``<root>/<digest>``, the digest a hash of every Python file of the
 project's packages (:data:`PACKAGES`). Any edit starts a new folder, where the first run
-compiles again; an unchanged tree finds its kernels where it left them.
+compiles again; an unchanged tree finds its kernels where it left them. The same digest is the
+code version stored in every trial's result (:func:`models.loop.trials.code_version`).
 
 ``<root>`` is ``NUMBA_CACHE_DIR`` when the environment sets it (a private cache, as
 :mod:`benchmarks.cold_start` uses), else the project's cache (``NEURODRONE_CACHE``, default
@@ -31,7 +32,7 @@ import time
 from pathlib import Path
 
 __all__ = ["PACKAGES", "KEEP_VERSIONS", "STALE_AFTER_S", "KernelCacheError", "project_root", "cache_root",
-           "sources_digest", "kernel_cache_dir", "configure"]
+           "sources_digest", "project_digest", "kernel_cache_dir", "configure"]
 
 #: The project's packages whose sources make a version of the kernels.
 PACKAGES = ("models", "plant", "neurodrone_common", "loihi_constraints")
@@ -100,6 +101,15 @@ def sources_digest(root=None, packages=PACKAGES):
     return digest.hexdigest()
 
 
+def project_digest():
+    """The first :data:`DIGEST_DIGITS` hex digits of :func:`sources_digest` of the project, computed
+    once per process (the sources as they were then)."""
+    global _PROJECT_DIGEST
+    if _PROJECT_DIGEST is None:
+        _PROJECT_DIGEST = sources_digest()[:DIGEST_DIGITS]
+    return _PROJECT_DIGEST
+
+
 def kernel_cache_dir(environ=None, root=None, packages=PACKAGES):
     """The folder for this version's kernels: ``<base>/<digest>`` (see the module's docstring).
 
@@ -107,7 +117,7 @@ def kernel_cache_dir(environ=None, root=None, packages=PACKAGES):
     process of one that called :func:`configure`).
     """
     environ = os.environ if environ is None else environ
-    digest = sources_digest(root, packages)[:DIGEST_DIGITS]
+    digest = project_digest() if root is None and packages == PACKAGES else sources_digest(root, packages)[:DIGEST_DIGITS]
     given = environ.get(NUMBA_VARIABLE)
     if given:
         given = Path(given)
@@ -161,6 +171,9 @@ def configure():
     _CONFIGURED = (folder,)
     return folder
 
+
+#: :func:`project_digest` once computed.
+_PROJECT_DIGEST = None
 
 #: ``(folder,)`` once :func:`configure` has run in this process.
 _CONFIGURED = ()

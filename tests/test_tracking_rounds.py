@@ -102,3 +102,30 @@ def test_the_highest_speed_bounds_the_chain(tmp_path):
     tables, ran, _ = _tables(tmp_path, 8, lose_at={"snn": 10_000, "cpu": 10_000})
     assert max(int(s) for s in tables["snn"]) == tracking.MAX_SPEED_DEG_S
     assert max(speed for _, speed in ran) == tracking.MAX_SPEED_DEG_S
+
+
+def test_a_row_is_scored_again_from_its_traces_only_for_another_code_version():
+    """This version's summary is its own score; a result of another version is scored again with
+    the metrics as they are now (here: the drone 2° behind a disk at 100 °/s, which is the plant's
+    delay of 20 ms: RMSE 0 after that shift)."""
+    import numpy as np
+
+    from models.loop.trials import code_version
+
+    t = np.arange(0.0, 10.0, 1e-3)
+    arrays = {"t_s": t, "disk_encoder_deg": 100.0 * t, "drone_encoder_deg": 100.0 * t - 2.0,
+              "estimate_deg": np.zeros_like(t)}
+
+    class Traces:
+        def arrays(self, spec):
+            return arrays
+
+    stored = {"rmse_deg": 999.0, "lost_track": True, "shift_s": 0.0, "drone_speed_deg_s": 100.0,
+              "disk_speed_deg_s": 100.0, "modulo_deg": 360.0, "window_s": 5.0}
+    summary = {"tracking": stored, "latencies": {}, "n_events": 0, "wall_s": 0.0, "duration_s": 10.0,
+               "estimate_unchanged_fraction": 0.0}
+    ours = tracking.tracking_row({"key": "k", "summary": summary, "code_version": code_version()}, Traces(), None)
+    assert ours["rmse_deg"] == 999.0 and ours["lost_track"] is True
+    older = tracking.tracking_row({"key": "k", "summary": summary, "code_version": "0" * 16}, Traces(), None)
+    assert older["rmse_deg"] < 1e-6 and older["lost_track"] is False
+    assert older["shift_s"] == pytest.approx(0.02, abs=1e-3)

@@ -13,7 +13,7 @@ import numpy as np
 from models.experiments.outputs import pyplot, save_figure
 from models.loop.closed_loop import ClosedLoopConfig, DiskSpec
 from models.loop.starvation import DIAGNOSTIC_KEYS
-from models.loop.trials import closed_loop_spec
+from models.loop.trials import closed_loop_spec, code_version
 
 __all__ = [
     "BASE_SPEEDS_DEG_S", "SPEED_STEP_DEG_S", "MAX_SPEED_DEG_S", "TRIAL_S", "WINDOW_S", "QUICK", "PATHS",
@@ -67,11 +67,15 @@ def _unchanged_fraction(ctx, spec, window_s):
 
 
 def tracking_row(result, ctx=None, spec=None):
-    """One row of the tracking table from a trial's result (scored again from its traces when ``ctx`` has them)."""
+    """One row of the tracking table from a trial's result (scored again from its traces, where ``ctx``
+    has them, when another version of the code wrote it)."""
     s = result["summary"]
     m = s["tracking"]
-    arrays = ctx.arrays(spec) if ctx is not None else None
-    if arrays is not None:  # score from the stored traces with the metrics as they are now
+    # a result of another version of the code is scored again from its traces, with the metrics
+    # as they are now; this version's own summary is that score already
+    rescore = ctx is not None and result.get("code_version") != code_version()
+    arrays = ctx.arrays(spec) if rescore else None
+    if arrays is not None:
         from models.loop.metrics import MAX_SHIFT_S, tracking_metrics
 
         max_shift = min(MAX_SHIFT_S, max(0.0, s["duration_s"] - m["window_s"] - 1e-3))

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from neurodrone_common.atomic import atomic_write
+from neurodrone_common.kernel_cache import project_digest
 from models.errors import ModelError
 
 __all__ = [
@@ -189,26 +190,16 @@ def _resolve(runner):
         raise TrialError(f"TrialSpec.runner: cannot load {runner!r} ({exc})") from None
 
 
-_CODE_VERSION = None
-
-
 def code_version():
-    """SHA-256 (16 hex digits) of the project's ``plant`` and ``models`` sources as they are now.
+    """The version of the project's sources as they are now: the 16 hex digits of
+    :func:`neurodrone_common.kernel_cache.project_digest` (every Python file of the packages; the
+    name of Numba's cache folder, too).
 
     Stored in every result (not part of the key: a sweep resumed after a change of the code keeps
     what it has; :func:`models.experiments.reproduce` reports when results come from more than one version,
     and deleting ``trials/`` redoes them all).
     """
-    global _CODE_VERSION
-    if _CODE_VERSION is None:
-        root = Path(__file__).resolve().parents[2]
-        digest = hashlib.sha256()
-        for folder in ("plant", "models"):
-            for path in sorted((root / folder).rglob("*.py")):
-                digest.update(path.relative_to(root).as_posix().encode("utf-8"))
-                digest.update(path.read_bytes())
-        _CODE_VERSION = digest.hexdigest()[:16]
-    return _CODE_VERSION
+    return project_digest()
 
 
 def execute_trial(spec_dict, out_dir):
