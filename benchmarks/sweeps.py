@@ -185,13 +185,14 @@ def _tracking_rows():
 def run(quick=False):
     """Measure; returns benchmark rows (see :mod:`benchmarks`)."""
     n_trials, trial_s = (2, 0.5) if quick else (N_TRIALS, TRIAL_S)
-    rows, rates, one_worker = [], {}, None
+    rows, rates, one_worker, sweep_s = [], {}, None, {}
     _measure_in_child(1, 1, 0.05)  # every kernel in the cache before the first timed sweep
     cases = ((1, False), (2, False), (2, True))
     for workers, previous in cases:
         load = os.getloadavg()[0]
         wall, parts = _measure_in_child(workers, n_trials, trial_s, previous)
         rates[workers, previous] = n_trials / wall * 60.0
+        sweep_s[workers, previous] = parts["sweep"]
         loops = sum(parts["loops"]) / workers
         if workers == 1:
             one_worker = (wall - loops, loops)  # the fixed part and the trials' loops of one worker
@@ -216,6 +217,11 @@ def run(quick=False):
                          f"and loops ({loops:.1f} s); the reference start-up gave "
                          f"{rates[2, True] / rates[1, False]:.2f}x, the warm-up and forked workers "
                          f"{rates[2, False] / rates[2, True]:.2f}x its 2-worker rate"})
+    rows.append({"name": "sweep: speed-up of 2 workers over 1, run_sweep alone", "value": sweep_s[1, False] / sweep_s[2, False],
+                 "unit": "x", "goal": "",
+                 "note": f"the same two sweeps without the process's start and imports: run_sweep's wall time "
+                         f"({sweep_s[1, False]:.1f} / {sweep_s[2, False]:.1f} s, the warm-up and the cluster's start "
+                         f"included), what the workers share against what the process does before them"})
     if not quick:
         rows.extend(_tracking_rows())
     return rows
