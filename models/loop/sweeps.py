@@ -169,9 +169,11 @@ class _Plan:
             self.on_change()
 
     def total_sim_s(self):
+        """Simulated seconds of all the sweep's trials (s)."""
         return sum(float(spec.sim_seconds) for spec in self.specs.values())
 
     def done_sim_s(self):
+        """Simulated seconds of the trials with a result (s)."""
         return sum(float(self.specs[key].sim_seconds) for key in self.results)
 
 
