@@ -114,7 +114,8 @@ def run_tracking(ctx):
         return [] if ctx.quick else next_speed_trials(ctx, spec, rows[path, speed][1], max(speeds))
 
     specs = [_tracking_spec(ctx, path, speed) for speed in sorted(speeds, reverse=True) for path in PATHS]
-    ctx.sweep(specs, f"tracking ({len(specs)} trials and the speeds past {max(speeds)} °/s)", follow_up=follow_up)
+    more = "" if ctx.quick else f" and the speeds past {max(speeds)} °/s"
+    ctx.sweep(specs, f"tracking ({len(specs)} trials{more})", follow_up=follow_up)
     specs_by = {}
     for (path, speed), (spec, row) in sorted(rows.items(), key=lambda item: item[0][1]):
         table[path][str(speed)] = row
