@@ -166,9 +166,9 @@ class _Loop:
       tick-start readings are taken from the true angles after the run, in one call each; the
       true seen horizon is wrapped then too;
     * on the grid, :meth:`tick` is :meth:`_tick_on_grid`: the same steps with the parts' methods
-      bound once, the disk's tick angle read from the grid, the plant stepped inline and the
-      starvation counter's compiled pass called directly (the per-tick Python the loop adds
-      to the parts' own calls, measured by ``python -m benchmarks closed_loop``).
+      bound once, the disk's tick angle read from the grid and the plant stepped inline (the
+      per-tick Python the loop adds to the parts' own calls, measured by ``python -m benchmarks
+      closed_loop``).
 
     Any other part (the tests' stand-ins, a stateful encoder) is called at each tick as before.
     """
@@ -219,24 +219,14 @@ class _Loop:
 
     def _bind_grid_tick(self):
         """Take :meth:`_tick_on_grid` as :meth:`tick`, with the parts' methods looked up once."""
-        from models.loop import starvation
-        from plant.events import EVENT_DTYPE
-
         parts = self.parts
-        self._events_dtype = EVENT_DTYPE
         self._camera_events = parts.camera.events_until
         self._step_into = parts.drone.step_into
         self._vision_read = parts.vision.read
         self._vision_observe = parts.vision.observe
         self._controller_command = parts.controller.command
         self._window = self.grid.window
-        # the counter's compiled pass called directly (EventStepCounter.add's work for a horizon
-        # through the image centre: the offsets are zeros), with the offsets allocated once
-        counter = self.step_counter
-        self._count_direct = counter.horizon_line is None
-        self._count_events = starvation.count_events_per_step
-        self._zero_offsets = np.zeros(self.grid.per_tick + 1)
-        self._count_arguments = (self._zero_offsets, counter.geometry, counter.counts, counter.counts_on)
+        self._count_events = self.step_counter.add
         self.tick = self._tick_on_grid
 
     def _disk_deg(self, t_s):
@@ -332,13 +322,8 @@ class _Loop:
         # 4-5. the camera's millisecond, counted, handed to the vision
         seen_cam = disk_cam - rolls
         events = self._camera_events(t_cam_us, seen_cam)
-        n_events = len(events)
-        self.n_events += n_events
-        if n_events:
-            if self._count_direct and events.dtype == self._events_dtype:
-                self.step_counter.outside += self._count_events(events, t_cam_us, seen_cam, *self._count_arguments)
-            else:
-                self.step_counter.add(events, t_cam_us, seen_cam)
+        self.n_events += len(events)
+        self._count_events(events, t_cam_us, seen_cam)
         self._vision_observe(events, t_end_us, float(seen_cam[-1]))
         self._tick_done(k)
 

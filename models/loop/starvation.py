@@ -155,6 +155,7 @@ class EventStepCounter:
         self.geometry = np.array([self.cx, self.cy, ON_HORIZON_PX, STEP_US, 0.0])
         self.horizon_line = horizon_line
         self.outside = 0
+        self._no_offsets = np.zeros(0)  # a line through the centre: its offsets (px), kept for the next call
 
     @classmethod
     def for_camera(cls, n_ticks, camera):
@@ -180,7 +181,9 @@ class EventStepCounter:
         t = np.asarray(sample_t_us, dtype=np.float64)
         if self.horizon_line is None:
             theta = np.asarray(sample_seen_deg, dtype=np.float64)
-            offset = np.zeros(theta.shape)
+            if self._no_offsets.shape != theta.shape:
+                self._no_offsets = np.zeros(theta.shape)
+            offset = self._no_offsets
         else:
             theta, offset = self.horizon_line(t, sample_seen_deg)
             theta = np.asarray(theta, dtype=np.float64)
