@@ -25,9 +25,6 @@ class FakeContext:
         self.order = random.Random(order_seed)
         self.ran, self.sweeps = [], 0
 
-    def parallel_trials(self):
-        return self.parallel
-
     def arrays(self, spec):
         return None
 

@@ -171,10 +171,6 @@ class Context:
         self.code_versions.update(r.get("code_version", "unknown") for r in results)
         return results
 
-    def parallel_trials(self):
-        """How many trials the sweeps run at once (>= 1)."""
-        return self.session.parallel_trials()
-
     def arrays(self, spec):
         path = result_path(self.trials_dir, spec).with_suffix(".npz")
         return np.load(path) if path.exists() else None

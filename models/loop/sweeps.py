@@ -133,13 +133,15 @@ class _Plan:
         if spec.key in self.specs:
             return
         self.specs[spec.key] = spec
+        if not self._take_from_disk(spec):
+            (front if front is not None else self.waiting).append(spec)
+
+    def _take_from_disk(self, spec):
+        """Whether ``spec``'s result exists on disk (then it is taken, its follow-ups added)."""
         done = load_result(self.out_dir, spec)
         if done is not None:
             self._accept(spec, done)
-        elif front is not None:
-            front.append(spec)
-        else:
-            self.waiting.append(spec)
+        return done is not None
 
     def _accept(self, spec, result):
         self.results[spec.key] = result
@@ -160,11 +162,8 @@ class _Plan:
         """The waiting trials whose results exist now (another sweep wrote them) are taken."""
         waiting, self.waiting = list(self.waiting), deque()
         for spec in waiting:
-            done = load_result(self.out_dir, spec)
-            if done is None:
+            if not self._take_from_disk(spec):
                 self.waiting.append(spec)
-            else:
-                self._accept(spec, done)
         if self.on_change is not None:
             self.on_change()
 
