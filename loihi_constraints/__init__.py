@@ -9,9 +9,7 @@ execution (:mod:`loihi_constraints.integer`) runs the same network in Loihi's in
 beside the floating-point one. Command line: ``python -m loihi_constraints report MODULE:FUNCTION``.
 """
 
-from neurodrone_common import kernel_cache as _kernel_cache
-
-_kernel_cache.configure()  # Numba's cache: one folder per version of the sources
+import neurodrone_common  # noqa: F401  (first: it sets Numba's cache folder, neurodrone_common.kernel_cache)
 
 from .checker import CheckResult, check
 from .errors import LoihiConstraintError, LoihiUsageError

@@ -1,5 +1,3 @@
 """Spiking networks (Brian2), the CPU baseline, the controllers, the closed loop and the experiments."""
 
-from neurodrone_common import kernel_cache as _kernel_cache
-
-_kernel_cache.configure()  # Numba's cache: one folder per version of the sources
+import neurodrone_common  # noqa: F401  (first: it sets Numba's cache folder, neurodrone_common.kernel_cache)

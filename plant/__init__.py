@@ -6,6 +6,4 @@ Angle convention of the whole project: degrees, counter-clockwise from the image
 screen).
 """
 
-from neurodrone_common import kernel_cache as _kernel_cache
-
-_kernel_cache.configure()  # Numba's cache: one folder per version of the sources
+import neurodrone_common  # noqa: F401  (first: it sets Numba's cache folder, neurodrone_common.kernel_cache)
