@@ -18,9 +18,10 @@ code version stored in every trial's result (:func:`models.loop.trials.code_vers
 are :data:`STALE_AFTER_S` old and more than :data:`KEEP_VERSIONS` are there.
 
 The variable is set in the environment before Numba is imported (:mod:`neurodrone_common` calls
-:func:`configure` when it is first imported, and each package of the project imports it first), so that Numba reads it itself, and child
-processes (the compile-ahead helper, spawned Dask workers, subprocesses of the tests) inherit it;
-a child recognises the folder by its name and keeps it.
+:func:`configure` when it is first imported, and each package of the project imports it first),
+so that Numba reads it itself, and child processes (the compile-ahead helper, spawned Dask
+workers, subprocesses of the tests) inherit it; a child recognises the folder by its name and
+keeps it.
 """
 
 import hashlib
