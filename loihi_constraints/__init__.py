@@ -11,7 +11,21 @@ beside the floating-point one. Command line: ``python -m loihi_constraints repor
 
 import neurodrone_common  # noqa: F401  (first: it sets Numba's cache folder, neurodrone_common.kernel_cache)
 
-from .checker import CheckResult, check
 from .errors import LoihiConstraintError, LoihiUsageError
 
 __all__ = ["check", "CheckResult", "LoihiConstraintError", "LoihiUsageError"]
+
+
+def __getattr__(name):
+    """``check`` and ``CheckResult`` from :mod:`loihi_constraints.checker`, imported at their first use.
+
+    The compiled engines import :mod:`loihi_constraints.compartment` (the compartment they run)
+    at every closed-loop trial's start, and this package with it; the checker's own imports
+    (the mapper's graph library, the Brian2 reader: 0.1-0.25 s) are left to the processes that
+    check a network.
+    """
+    if name in ("check", "CheckResult"):
+        from . import checker
+
+        return getattr(checker, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

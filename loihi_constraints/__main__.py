@@ -1,7 +1,6 @@
 """``python -m loihi_constraints report MODULE:FUNCTION``: see :mod:`loihi_constraints.cli`."""
 
-import sys
-
+from neurodrone_common.cli import exit_command
 from .cli import main
 
-sys.exit(main())
+exit_command(main())

@@ -18,7 +18,7 @@ import importlib
 import sys
 
 from neurodrone_common.atomic import atomic_write
-from neurodrone_common.cli import ArgumentParser
+from neurodrone_common.cli import ArgumentParser, exit_command
 
 from . import chip
 from .checker import check_description
@@ -232,4 +232,4 @@ def _main(argv):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_command(main())

@@ -1,10 +1,9 @@
 """``python -m models.adaptation``: Table I, the controller's adaptation (the command lives in :mod:`models.experiments.adaptation`)."""
 
-import sys
-
+from neurodrone_common.cli import exit_command
 from models.experiments.adaptation import main
 
 __all__ = ["main"]
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_command(main())

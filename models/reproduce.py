@@ -1,10 +1,9 @@
 """``python -m models.reproduce``: The paper's figures and tables (the command lives in :mod:`models.experiments.reproduce`)."""
 
-import sys
-
+from neurodrone_common.cli import exit_command
 from models.experiments.reproduce import main
 
 __all__ = ["main"]
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_command(main())

@@ -13,6 +13,6 @@ from neurodrone_common import kernel_cache as _kernel_cache
 _kernel_cache.configure()  # Numba's cache: one folder per version of the sources
 
 from neurodrone_common.atomic import AtomicFile, atomic_write
-from neurodrone_common.cli import ArgumentParser
+from neurodrone_common.cli import ArgumentParser, exit_command
 
-__all__ = ["atomic_write", "AtomicFile", "ArgumentParser"]
+__all__ = ["atomic_write", "AtomicFile", "ArgumentParser", "exit_command"]

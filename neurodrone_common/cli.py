@@ -2,15 +2,40 @@
 
 import argparse
 import functools
+import gc
 import sys
 
-__all__ = ["ArgumentParser", "print_error"]
+__all__ = ["ArgumentParser", "exit_command", "print_error"]
 
 
 def print_error(message):
     """Print ``message`` as the one line ``error: ...`` on standard error; return exit code 2."""
     print(f"error: {message}", file=sys.stderr)
     return 2
+
+
+def exit_command(code):
+    """End a finished command's process with exit ``code``, without the interpreter's last garbage
+    collection of everything it imported.
+
+    At exit CPython collects every object still tracked by its garbage collector: after Brian2's
+    import (SymPy, Matplotlib, Numba) that pass alone took 0.45 s of a 1.9 s process here, and
+    0.6 s at the end of ``python -m models.reproduce --only tracking`` (measured with and without
+    it), time after the last result is written. :func:`gc.freeze` moves those objects out of
+    the collector's reach first; the process's memory is returned to the system at exit either
+    way. Everything a command writes is written and closed before it returns (the atomic
+    writers close their files), the standard streams are flushed here, and the ``atexit``
+    handlers (logging, Dask, temporary folders) still run.
+
+    Parameters
+    ----------
+    code : int or None
+        The exit code (``main()``'s return value).
+    """
+    sys.stdout.flush()
+    sys.stderr.flush()
+    gc.freeze()
+    raise SystemExit(code)
 
 
 class ArgumentParser(argparse.ArgumentParser):

@@ -123,3 +123,24 @@ def test_parser_raises_the_given_error_type_in_sub_commands_too():
         parser.parse_args(["report", "--format", "pdf"])
     with pytest.raises(_Usage, match="invalid choice"):
         parser.parse_args(["nope"])
+
+
+def test_exit_command_keeps_the_code_the_output_and_the_atexit_handlers(tmp_path):
+    """exit_command ends the process with main()'s code; what was printed (unflushed), written
+    and registered with atexit is all there, and the garbage collector's objects were frozen."""
+    script = tmp_path / "command.py"
+    marker = tmp_path / "atexit.txt"
+    script.write_text(textwrap.dedent(f"""
+        import atexit, gc, sys
+        from neurodrone_common.cli import exit_command
+        atexit.register(lambda: open({str(marker)!r}, "w").write(str(gc.get_freeze_count() > 0)))
+        print("no newline, not flushed", end="")
+        sys.stderr.write("on stderr")
+        exit_command(3)
+    """))
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parents[1])
+    assert done.returncode == 3
+    assert done.stdout == "no newline, not flushed"
+    assert done.stderr == "on stderr"
+    assert marker.read_text() == "True"

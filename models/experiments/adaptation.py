@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from neurodrone_common.atomic import atomic_write
-from neurodrone_common.cli import ArgumentParser
+from neurodrone_common.cli import ArgumentParser, exit_command
 from models.experiments import table1
 from models.experiments.outputs import pyplot, save_figure
 from models.experiments.paper_numbers import PAPER_TABLE_I, TABLE_I_CONDITIONS as CONDITIONS
@@ -280,4 +280,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_command(main())

@@ -56,7 +56,7 @@ from pathlib import Path
 import numpy as np
 
 from neurodrone_common.atomic import atomic_write
-from neurodrone_common.cli import ArgumentParser
+from neurodrone_common.cli import ArgumentParser, exit_command
 
 from models.experiments.latency import run_latency
 from models.experiments.paper_numbers import PAPER_LATENCY, PAPER_TABLE_I, PAPER_TRACKING
@@ -287,4 +287,4 @@ def _run_experiments(args, ctx, mode, results_path):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_command(main())

@@ -49,7 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from neurodrone_common.atomic import atomic_write
-from neurodrone_common.cli import ArgumentParser
+from neurodrone_common.cli import ArgumentParser, exit_command
 
 from models.experiments.vision_recordings import (RATE_TOLERANCE, SPIN_CONSISTENCY, STILL_RATE_LIMIT_DEG_S,
                                                   STILL_TOLERANCE_DEG, real_recordings_check, shared_data_dir,
@@ -148,4 +148,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_command(main())

@@ -29,11 +29,11 @@ coaxial rig (:data:`GENERAL_LINE_COAXIAL`), draws the events of the coaxial kern
 (:func:`coaxial_rows`).
 """
 
-import sys
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from neurodrone_common.cli import exit_command
 from models.loop.config import SNN_RATES, ClosedLoopConfig, DiskSpec
 
 __all__ = ["RIGS", "SPIN_UPS_S", "SPEEDS_DEG_S", "study_rows", "run_row", "format_table", "main"]
@@ -302,4 +302,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_command(main())

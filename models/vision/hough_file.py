@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from neurodrone_common.atomic import AtomicFile, CommitOnSuccess
-from neurodrone_common.cli import ArgumentParser
+from neurodrone_common.cli import ArgumentParser, exit_command
 
 from plant.errors import EventFileError
 
@@ -387,4 +387,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_command(main())

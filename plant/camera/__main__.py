@@ -1,7 +1,6 @@
 """``python -m plant.camera``: record the disk spinning in front of the still drone."""
 
-import sys
-
+from neurodrone_common.cli import exit_command
 from plant.camera.recording import main
 
-sys.exit(main())
+exit_command(main())
