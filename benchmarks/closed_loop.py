@@ -29,6 +29,8 @@ import sys
 import time
 from pathlib import Path
 
+from benchmarks._timing import best_of
+
 #: Disk speed of the trial (°/s) [chosen: the fastest disk of the project's speed goal].
 SPEED_DEG_S = 1200.0
 #: Simulated time on the kernel (s) [chosen: one 10 s tracking trial]; quick: 2 s.
@@ -63,11 +65,11 @@ def _config(duration_s, seed=0, spin_up_s=None, rig="default"):
         return config
     if rig != "all_on":
         raise ValueError(f"benchmarks.closed_loop: rig must be one of {RIGS} (got {rig!r})")
-    from models.experiments.mechanisms import _apply
+    from models.experiments.mechanisms import apply_changes
     from models.experiments.sensitivity import ALL_ON_NOMINAL, study_rows
 
     (changes,) = [row[2] for row in study_rows() if row[0] == ALL_ON_NOMINAL]
-    return _apply(config, changes)
+    return apply_changes(config, changes)
 
 
 class _Stopwatch:
@@ -129,17 +131,15 @@ def _stopwatch_cost_s(repeats=20000):
             return None
 
     probe = Probe()
-    plain = min(_loop_time(probe.nothing, repeats) for _ in range(3))
+
+    def calls():
+        for _ in range(repeats):
+            probe.nothing()
+
+    plain, _ = best_of(3, calls)
     _Stopwatch().wrap(probe, "nothing")
-    timed = min(_loop_time(probe.nothing, repeats) for _ in range(3))
+    timed, _ = best_of(3, calls)
     return max(timed - plain, 0.0) / repeats
-
-
-def _loop_time(function, repeats):
-    start = time.perf_counter()
-    for _ in range(repeats):
-        function()
-    return time.perf_counter() - start
 
 
 def _warm_up_camera(camera):

@@ -72,13 +72,13 @@ def test_all_at_defaults_combines_each_mechanisms_default_level_and_is_the_close
                                 "input_spikes": "graded"}
     assert not any(changes[switch] for switch in RIG_MECHANISMS)  # the rig's mechanisms are off by default
     # what python -m models.reproduce runs: the closed loop's defaults, the same trial as the baseline
-    assert sensitivity._apply(ClosedLoopConfig(), changes) == ClosedLoopConfig()
+    assert sensitivity.apply_changes(ClosedLoopConfig(), changes) == ClosedLoopConfig()
     assert sensitivity.engine_for({"hough": {"hough_decay_reading": "current"}}) == "brian2"
 
 
 def test_all_on_at_nominal_switches_every_rig_mechanism_on_at_its_defaults():
     rows = {(name, label): changes for name, label, changes, _, _ in sensitivity.study_rows()}
-    config = sensitivity._apply(ClosedLoopConfig(), rows[(sensitivity.ALL_ON_NOMINAL, "nominal")])
+    config = sensitivity.apply_changes(ClosedLoopConfig(), rows[(sensitivity.ALL_ON_NOMINAL, "nominal")])
     assert config.disturbances == RigDisturbances(**{switch: True for switch in RIG_MECHANISMS})
     assert config.cpu_host_latency_s == CPU_HOST_LATENCY_S
 

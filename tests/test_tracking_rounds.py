@@ -2,19 +2,20 @@
 which trials finish (one worker or several) changes neither the trials run nor the table."""
 
 import random
-from collections import deque
 
 import pytest
 
 from models.experiments import tracking
+from models.loop import sweeps
 
 
 class FakeContext:
     """A context whose trials lose the line at and above a set speed per path (no Dask, no rig).
 
-    Its sweep runs like :func:`models.loop.sweeps.run_sweep`: follow-ups join ahead of the trials not yet
-    started; ``parallel`` trials are in flight at once and finish in an order drawn from ``seed``
-    (several workers whose trials take different times)."""
+    Its sweep keeps its trials in :func:`models.loop.sweeps.run_sweep`'s own plan (follow-ups join ahead
+    of the trials not yet started) and hands them out as the sweep hands them to Dask: ``parallel``
+    trials are in flight at once and finish in an order drawn from ``order_seed`` (several workers
+    whose trials take different times)."""
 
     quick = False
     seed = 0
@@ -40,16 +41,16 @@ class FakeContext:
 
     def sweep(self, specs, description, follow_up=None):
         self.sweeps += 1
-        waiting, running, results = deque(specs), [], []
-        while waiting or running:
-            while waiting and len(running) < self.parallel:
-                running.append(waiting.popleft())
+        plan = sweeps._Plan(str(self.out / "trials"), follow_up)  # no results on disk: every trial runs
+        for spec in specs:
+            plan.add(spec)
+        running = []
+        while plan.waiting or running:
+            while plan.waiting and len(running) < self.parallel:
+                running.append(plan.waiting.popleft())
             spec = running.pop(self.order.randrange(len(running)))  # one of the running trials ends
-            result = self._result(spec)
-            results.append(result)
-            if follow_up is not None:
-                waiting.extendleft(reversed(list(follow_up(spec, result))))
-        return results
+            plan.finished(self._result(spec))
+        return list(plan.results.values())
 
 
 def _tables(tmp_path, parallel, **kwargs):

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from models.errors import ModelError
 from models.loop.closed_loop import CPU_HOST_LATENCY_S, ClosedLoopConfig
 
-__all__ = ["SensitivityError", "Mechanism", "WEAKER_WHEN_LARGER", "rig_mechanisms", "MECHANISMS"]
+__all__ = ["SensitivityError", "Mechanism", "WEAKER_WHEN_LARGER", "apply_changes", "rig_mechanisms", "MECHANISMS"]
 
 
 class SensitivityError(ModelError, ValueError):
@@ -66,7 +66,7 @@ class Mechanism:
         if not set(self.paths) <= {"snn", "cpu"} or not self.paths:
             raise SensitivityError(f"Mechanism {self.name}.paths: must be some of snn, cpu (got {self.paths})")
         for label, changes in self.levels:
-            _apply(ClosedLoopConfig(), changes, f"Mechanism {self.name} level {label!r}")
+            apply_changes(ClosedLoopConfig(), changes, f"Mechanism {self.name} level {label!r}")
 
     def changes(self, label):
         """The settings of one level."""
@@ -77,8 +77,11 @@ class Mechanism:
         return tuple(speeds) if self.speeds_deg_s is None else tuple(s for s in speeds if s in self.speeds_deg_s)
 
 
-def _apply(config, changes, where="changes"):
-    """``config`` with ``changes`` applied; ``camera``/``hough`` dicts merge into the config's own."""
+def apply_changes(config, changes, where="changes"):
+    """``config`` (a :class:`models.loop.closed_loop.ClosedLoopConfig`) with ``changes`` applied: a
+    study row's settings by name; ``camera``/``hough`` dicts merge into the config's own.
+
+    Raises :class:`SensitivityError` naming ``where`` for a setting the config refuses."""
     merged = {}
     for key, value in changes.items():
         if key in ("camera", "hough"):

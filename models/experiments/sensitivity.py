@@ -36,7 +36,7 @@ import math
 import numpy as np
 
 from models.experiments.mechanisms import MECHANISMS, WEAKER_WHEN_LARGER, Mechanism, SensitivityError, rig_mechanisms
-from models.experiments.mechanisms import _apply
+from models.experiments.mechanisms import apply_changes
 from models.loop.closed_loop import ClosedLoopConfig, DiskSpec
 
 __all__ = [
@@ -100,7 +100,7 @@ def engine_for(changes):
     """``"fast"`` where the compiled kernel executes the spiking network of ``changes``, else ``"brian2"``."""
     from models.engine.fast_vision import executes
 
-    return "fast" if executes(_apply(ClosedLoopConfig(), changes).hough_parameters()) else "brian2"
+    return "fast" if executes(apply_changes(ClosedLoopConfig(), changes).hough_parameters()) else "brian2"
 
 
 def _combined(mechanisms, level_of):
@@ -154,7 +154,7 @@ def _config(path, speed, changes, protocol, seed):
     else:
         base = ClosedLoopConfig(path=path, disk=DiskSpec(speed_deg_s=float(speed), spin_up_s=0.0),
                                 duration_s=p["duration_s"], rate0_deg_s=float(speed), seed=seed)
-    return _apply(base, changes)
+    return apply_changes(base, changes)
 
 
 def _spec(path, speed, changes, engine, protocol, seed, label):
