@@ -26,6 +26,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchmarks._timing import spread
+
 #: Trials per sweep [chosen: 6 trials split evenly over 1 or 2 workers, enough that the cluster's
 #: start-up (a few seconds) does not hide the trials' own time]; quick: 2.
 N_TRIALS = 6
@@ -147,8 +149,15 @@ def _beside_row(trial_s):
                     f"load average {os.getloadavg()[0]:.1f}"}
 
 
+#: Sweeps per worker count in the tracking rows [chosen: 3, alternating 1 and 2 workers, the best
+#: of each taken, as the timing helper does: on this shared machine consecutive runs of the same
+#: sweep differ by 10-15 %, more than what the start-up's mends remove].
+TRACKING_REPEATS = 3
+
+
 def tracking_sweep_wall(workers):
-    """Wall time (s) and trial count of ``python -m models.reproduce --only tracking`` on ``workers`` workers.
+    """``python -m models.reproduce --only tracking`` on ``workers`` workers: a dict of its wall
+    time (s), its trials and the sum of their loops' wall times (s, each trial's ``wall_s``).
 
     A fresh process and a fresh output folder, so every trial runs; the kernels come from the cache
     (:func:`run` fills it first).
@@ -162,23 +171,34 @@ def tracking_sweep_wall(workers):
         wall = time.perf_counter() - start
         if done.returncode != 0:
             raise RuntimeError(f"the tracking sweep failed (exit {done.returncode}): {done.stderr.strip()[-500:]}")
-        n_trials = len(list((Path(out) / "trials").rglob("*.json")))  # one result file per trial
-    return wall, n_trials
+        results = [json.loads(path.read_text()) for path in (Path(out) / "trials").rglob("*.json")]  # one per trial
+    return {"wall": wall, "trials": len(results), "loops": sum(r["summary"]["wall_s"] for r in results)}
 
 
-def _tracking_rows():
-    walls, rows = {}, []
+def _tracking_rows(repeats=TRACKING_REPEATS):
+    runs = {1: [], 2: []}
+    loads = []
+    for _ in range(repeats):
+        for workers in (1, 2):
+            loads.append(os.getloadavg()[0])
+            runs[workers].append(tracking_sweep_wall(workers))
+    best = {workers: min(found, key=lambda run: run["wall"]) for workers, found in runs.items()}
+    rows = []
     for workers in (1, 2):
-        load = os.getloadavg()[0]
-        walls[workers], n_trials = tracking_sweep_wall(workers)
         rows.append({"name": f"tracking sweep (models.reproduce --only tracking), {workers} worker"
-                             f"{'s' if workers > 1 else ''}", "value": walls[workers], "unit": "s wall",
-                     "goal": "", "note": f"{n_trials} trials of 10 s (the speeds past 1200 °/s one step at a time), a fresh "
-                                          f"process and folder; "
-                                          f"{os.cpu_count()} cores, load average {load:.1f}"})
-    rows.append({"name": "tracking sweep: speed-up of 2 workers over 1", "value": walls[1] / walls[2], "unit": "x",
-                 "goal": f">= {SPEED_UP_GOAL:g} on 2 free cores",
-                 "note": "ratio of the two rows above (same sitting), the command's whole wall time"})
+                             f"{'s' if workers > 1 else ''}", "value": best[workers]["wall"], "unit": "s wall",
+                     "goal": "", "note": f"best of {repeats} (all: {spread([r['wall'] for r in runs[workers]], unit='s')}), "
+                                          f"{best[workers]['trials']} trials of 10 s (the speeds past 1200 °/s one step at a "
+                                          f"time), a fresh process and folder each; the trials' loops "
+                                          f"{best[workers]['loops']:.1f} s in all; {os.cpu_count()} cores, load average "
+                                          f"{min(loads):.1f}-{max(loads):.1f}"})
+    ratios = [one["wall"] / two["wall"] for one, two in zip(runs[1], runs[2])]
+    loops_ratio = best[2]["loops"] / best[1]["loops"]
+    rows.append({"name": "tracking sweep: speed-up of 2 workers over 1", "value": best[1]["wall"] / best[2]["wall"],
+                 "unit": "x", "goal": f">= {SPEED_UP_GOAL:g} on 2 free cores",
+                 "note": f"ratio of the two rows above (same sitting, the best of each); each alternating pair: "
+                         f"{spread(ratios, digits=3)}; the same trials' loops took {loops_ratio:.2f}x as long on "
+                         f"2 workers as on 1"})
     return rows
 
 
