@@ -9,7 +9,6 @@ The number of events: 100 M, 2 M with ``--quick``, or ``NEURODRONE_STREAM_EVENTS
 """
 
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -60,15 +59,21 @@ def write_synthetic(path, n_events):
 
 
 def measure(path, estimator="cpu", extra=()):
-    """Run the command line on ``path`` in a child; (wall s, peak RSS MiB of the child)."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    start = time.perf_counter()
+    """Run the command line on ``path`` in a child; (wall s, peak RSS MiB of that child).
+
+    The peak is the child's own (``os.wait4``), not ``RUSAGE_CHILDREN``'s maximum over every
+    child this process has waited for (in ``python -m benchmarks`` that is a child of an earlier
+    benchmark)."""
     out = Path(path).with_suffix(".csv")
-    subprocess.run([sys.executable, "-m", "models.hough", str(path), "--estimator", estimator, "--out", str(out),
-                    *extra], check=True, stdout=subprocess.DEVNULL)
+    command = [sys.executable, "-m", "models.hough", str(path), "--estimator", estimator, "--out", str(out), *extra]
+    start = time.perf_counter()
+    child = subprocess.Popen(command, stdout=subprocess.DEVNULL)
+    _, status, usage = os.wait4(child.pid, 0)
     wall = time.perf_counter() - start
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return wall, max(peak, before) / 1024.0
+    child.returncode = os.waitstatus_to_exitcode(status)  # reaped here: Popen must not wait for it again
+    if child.returncode != 0:
+        raise subprocess.CalledProcessError(child.returncode, command)
+    return wall, usage.ru_maxrss / 1024.0
 
 
 def run(quick=False):
