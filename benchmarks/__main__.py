@@ -8,7 +8,6 @@ import pkgutil
 import platform
 import sys
 import time
-from pathlib import Path
 
 import benchmarks
 from neurodrone_common.atomic import atomic_write

@@ -7,14 +7,19 @@ repeats goes into the row's note so that a reader sees how noisy the sitting was
 
 import time
 
-__all__ = ["wall_time", "cpu_time", "best_of", "best_cpu_of", "best_value", "spread"]
+__all__ = ["timed", "wall_time", "cpu_time", "best_of", "best_cpu_of", "best_value", "spread"]
+
+
+def timed(function):
+    """``(wall time (s), value)`` of one call of ``function()``."""
+    start = time.perf_counter()
+    value = function()
+    return time.perf_counter() - start, value
 
 
 def wall_time(function):
     """Wall time (s) of one call of ``function()``."""
-    start = time.perf_counter()
-    function()
-    return time.perf_counter() - start
+    return timed(function)[0]
 
 
 def cpu_time(function):

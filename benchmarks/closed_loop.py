@@ -27,8 +27,8 @@ import resource
 import subprocess
 import sys
 import time
-from pathlib import Path
 
+from benchmarks._child import REPO, run_child
 from benchmarks._timing import best_of
 
 #: Disk speed of the trial (°/s) [chosen: the fastest disk of the project's speed goal].
@@ -44,9 +44,6 @@ RIG_DURATION_S = 4.0
 #: Simulated time of the spike-for-spike check (s) [chosen: 0.3 s is 6000 steps, about 80 k
 #: events, every layer active].
 CHECK_DURATION_S = 0.3
-
-_REPO = Path(__file__).resolve().parents[1]
-
 
 #: The rigs the trial runs on: ``"default"`` (the closed loop's defaults: every mechanism of
 #: :data:`plant.disturbances.MECHANISMS` off) and ``"all_on"`` (the sensitivity study's row
@@ -298,15 +295,7 @@ def count_mismatches(duration_s=CHECK_DURATION_S, seed=0):
 
 def _in_subprocess(*args, timeout=1800):
     """Run ``python -m benchmarks.closed_loop --child ARGS`` and return its JSON (last stdout line)."""
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(_REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    completed = subprocess.run([sys.executable, "-m", "benchmarks.closed_loop", "--child", *map(str, args)],
-                               cwd=_REPO, env=env, capture_output=True, text=True, timeout=timeout)
-    lines = [line for line in completed.stdout.splitlines() if line.startswith("{")]
-    if completed.returncode != 0 or not lines:
-        tail = (completed.stderr or completed.stdout).strip().splitlines()[-1:] or ["no output"]
-        raise RuntimeError(f"benchmarks.closed_loop child {' '.join(map(str, args))} failed: {tail[0]}")
-    return json.loads(lines[-1])
+    return run_child("benchmarks.closed_loop", *args, timeout=timeout)
 
 
 #: The split rows: (key of :func:`split_of`, row name, what it holds).
@@ -431,7 +420,7 @@ def _demo_rows(quick):
         with tempfile.TemporaryDirectory() as out:
             start = time.perf_counter()
             proc = subprocess.run([sys.executable, "-m", "models.reproduce", "--quick", "--out", out,
-                                   "--no-progress"], cwd=_REPO, capture_output=True, text=True, timeout=1800,
+                                   "--no-progress"], cwd=REPO, capture_output=True, text=True, timeout=1800,
                                   env=dict(os.environ))
             wall = time.perf_counter() - start
         note = "both paths, 3 s at 800 deg/s, Dask local cluster" if proc.returncode == 0 else \

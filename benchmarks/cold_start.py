@@ -29,6 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchmarks._child import REPO, child_env
+
 __all__ = ["run", "demo_wall", "compile_profile"]
 
 #: The README's demo (its options, without the output folder).
@@ -40,19 +42,15 @@ TOP_FUNCTIONS = 12
 
 
 def _environment(cache_root):
-    env = dict(os.environ)
-    env["NUMBA_CACHE_DIR"] = str(Path(cache_root) / "numba")
-    env["NEURODRONE_CACHE"] = str(Path(cache_root) / "neurodrone")
-    root = str(Path(__file__).resolve().parents[1])
-    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    return env
+    return child_env(NUMBA_CACHE_DIR=str(Path(cache_root) / "numba"),
+                     NEURODRONE_CACHE=str(Path(cache_root) / "neurodrone"))
 
 
 def demo_wall(cache_root, out, extra=()):
     """Wall time (s) of the demo in a child process on the caches under ``cache_root``."""
     start = time.perf_counter()
     done = subprocess.run([sys.executable, *DEMO, "--out", str(out), *extra], env=_environment(cache_root),
-                          cwd=Path(__file__).resolve().parents[1], capture_output=True, text=True)
+                          cwd=REPO, capture_output=True, text=True)
     wall = time.perf_counter() - start
     if done.returncode != 0:
         raise RuntimeError(f"the demo failed (exit {done.returncode}): {done.stderr.strip()[-500:]}")
@@ -125,7 +123,7 @@ def compile_profile(cache_root, out, as_run=False):
     Path(cache_root).mkdir(parents=True, exist_ok=True)
     mode = "--profile-as-run" if as_run else "--profile-child"
     done = subprocess.run([sys.executable, "-m", "benchmarks.cold_start", mode, str(out), str(report)],
-                          env=_environment(cache_root), cwd=Path(__file__).resolve().parents[1],
+                          env=_environment(cache_root), cwd=REPO,
                           capture_output=True, text=True)
     if done.returncode != 0:
         raise RuntimeError(f"the profiled demo failed (exit {done.returncode}): {done.stderr.strip()[-500:]}")

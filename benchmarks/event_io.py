@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks._child import REPO
 from benchmarks._timing import best_of
 from plant.event_io import read_events, write_events
 from plant.events import make_events
@@ -59,7 +60,7 @@ def _other_formats(folder, repeats, quick):
     """Read speed of the formats written by a library (or the tests' writers), as M events/s."""
     import sys
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    sys.path.insert(0, str(REPO / "tests"))
     import event_file_writers as writers
 
     n = 200_000 if quick else 1_000_000

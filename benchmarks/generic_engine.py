@@ -20,9 +20,9 @@ open loop the same way (its own kernel: :mod:`models.engine.fast_controller`).
 """
 
 import sys
-from pathlib import Path
 
-from benchmarks._timing import best_value, wall_time
+from benchmarks._child import REPO
+from benchmarks._timing import best_value, timed, wall_time
 
 __all__ = ["run"]
 
@@ -30,7 +30,7 @@ GOAL = "one compiled engine for any network the checker accepts, faster than Bri
 
 
 def _network():
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    sys.path.insert(0, str(REPO / "tests"))
     import brian2_networks
     from loihi_constraints.cli import _run_builder
 
@@ -73,13 +73,12 @@ def _engine_steps_per_s(duration_s, repeats):
     configure_brian("numpy")
     b2.seed(1)
     network, namespace = _network()
-    engines = []
-    compile_s = wall_time(lambda: engines.extend(compile_network(network, namespace=namespace)
-                                                 for _ in range(repeats + 1))) / (repeats + 1)
+    compile_all_s, engines = timed(lambda: [compile_network(network, namespace=namespace) for _ in range(repeats + 1)])
+    compile_s = compile_all_s / len(engines)
     engines[0].run(1e-3)  # the Numba cache load
-    outs = []
-    best = min(wall_time(lambda engine=engine: outs.append(engine.run(duration_s))) for engine in engines[1:])
-    spikes = outs[-1][engines[-1].group_names[0]]
+    runs = [timed(lambda engine=engine: engine.run(duration_s)) for engine in engines[1:]]
+    best = min(seconds for seconds, _ in runs)
+    spikes = runs[-1][1][engines[-1].group_names[0]]
     return duration_s / engines[0].dt_s / best, compile_s, spikes
 
 
@@ -93,7 +92,7 @@ def _vision_rows(duration_s):
     from models.engine.generic import compile_network
     from models.vision.hough_snn import SpikingHoughNetwork, estimate_angles_snn
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    sys.path.insert(0, str(REPO / "tests"))
     from horizon_events import constant_speed, rotating_horizon_events
 
     configure_brian("numpy")
@@ -114,8 +113,7 @@ def _vision_rows(duration_s):
     inputs = {"hough_input": (np.asarray(m.i[:]), np.asarray(m.t[:] / b2.second),
                               {"event_count": np.asarray(m.event_count[:])})}
     spare.run(1e-3, inputs=inputs)  # the Numba cache load
-    out = {}
-    generic_s = wall_time(lambda: out.update(engine.run(steps * engine.dt_s, inputs=inputs)))
+    generic_s, out = timed(lambda: engine.run(steps * engine.dt_s, inputs=inputs))
     same = all(_same(out[name], (np.asarray(monitors[name].i[:]), np.asarray(monitors[name].t[:] / b2.second)),
                      engine.dt_s) for name in engine.group_names)
     estimate_angles_fast(events[:100], width, height)  # its cache load
@@ -167,8 +165,7 @@ def _controller_rows(duration_s):
     brian_s = wall_time(lambda: brian.run(duration_s))
     inputs = {name: (np.asarray(monitors[name].i[:]), np.asarray(monitors[name].t[:] / b2.second))
               for name in engine.input_names}
-    out = {}
-    generic_s = wall_time(lambda: out.update(engine.run(duration_s, inputs=inputs)))
+    generic_s, out = timed(lambda: engine.run(duration_s, inputs=inputs))
     same = all(_same(out[name], (np.asarray(monitors[name].i[:]), np.asarray(monitors[name].t[:] / b2.second)),
                      engine.dt_s) for name in engine.group_names) and all(
         np.array_equal(engine.state(syn.name, "w"), np.asarray(syn.w[:]))

@@ -15,12 +15,11 @@ constant across sizes while the pixels × steps grow 21-fold from the smallest t
 import json
 import os
 import resource
-import subprocess
 import sys
 import time
-from pathlib import Path
 
-_REPO = Path(__file__).resolve().parents[1]
+from benchmarks._child import run_child
+
 #: Sensor sizes (pixels) [chosen: the DAVIS 240 of the paper up to 1280×720].
 SENSORS = ((240, 180), (346, 260), (640, 480), (1280, 720))
 #: Disk speed, the same for every sensor (°/s) [chosen: 120 °/s keeps the HD sensor's event rate
@@ -67,15 +66,7 @@ def measure(width, height, duration_s, speed_deg_s=SPEED_DEG_S):
 
 
 def _in_subprocess(width, height, duration_s, timeout=1800):
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(_REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    completed = subprocess.run([sys.executable, "-m", "benchmarks.growth", "--child", str(width), str(height),
-                                str(duration_s)], cwd=_REPO, env=env, capture_output=True, text=True, timeout=timeout)
-    lines = [line for line in completed.stdout.splitlines() if line.startswith("{")]
-    if completed.returncode != 0 or not lines:
-        tail = (completed.stderr or completed.stdout or "no output").strip().splitlines()[-1:]
-        raise RuntimeError(f"benchmarks.growth child {width}x{height} failed: {tail[0] if tail else ''}")
-    return json.loads(lines[-1])
+    return run_child("benchmarks.growth", width, height, duration_s, timeout=timeout)
 
 
 def rows_from(results):

@@ -40,9 +40,10 @@ from pathlib import Path
 
 import numpy as np
 
-_REPO = Path(__file__).resolve().parents[1]
+from benchmarks._child import REPO
+
 #: Venvs of the peers that need other versions of NumPy or Python.
-PEER_VENVS = {"nengo-loihi": _REPO / ".cache" / "peers" / "nengo", "lava": _REPO / ".cache" / "peers" / "lava"}
+PEER_VENVS = {"nengo-loihi": REPO / ".cache" / "peers" / "nengo", "lava": REPO / ".cache" / "peers" / "lava"}
 #: How to install each venv (the notes' recipe).
 PEER_INSTALL = {
     "nengo-loihi": 'python3 -m venv .cache/peers/nengo && .cache/peers/nengo/bin/pip install nengo-loihi==1.1.0 '
@@ -253,14 +254,14 @@ def _run_peer(name, input_path, timeout_s):
     venv, script = _PEERS[name]
     python = sys.executable if venv is None else str(Path(venv) / "bin" / "python")
     if venv is not None and not Path(python).exists():
-        return None, f"not installed: no venv at {Path(venv).relative_to(_REPO)} (install: {PEER_INSTALL[name]})"
+        return None, f"not installed: no venv at {Path(venv).relative_to(REPO)} (install: {PEER_INSTALL[name]})"
     env = dict(os.environ)
-    env["PYTHONPATH"] = str(_REPO)
+    env["PYTHONPATH"] = str(REPO)
     with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as handle:
         handle.write(textwrap.dedent(script))
         script_path = handle.name
     try:
-        completed = subprocess.run([python, script_path, str(input_path)], cwd=_REPO, env=env, capture_output=True,
+        completed = subprocess.run([python, script_path, str(input_path)], cwd=REPO, env=env, capture_output=True,
                                    text=True, timeout=timeout_s)
     except subprocess.TimeoutExpired:
         return None, f"did not finish within {timeout_s} s"

@@ -26,6 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchmarks._child import REPO, child_env
 from benchmarks._timing import spread
 
 #: Trials per sweep [chosen: 6 trials split evenly over 1 or 2 workers, enough that the cluster's
@@ -81,16 +82,13 @@ def measure(workers, n_trials=N_TRIALS, trial_s=TRIAL_S, previous_start=False):
 
 def _measure_in_child(workers, n_trials, trial_s, previous_start=False):
     """(wall time from the process's start, :func:`measure`'s parts): ``measure`` in a fresh process."""
-    root = Path(__file__).resolve().parents[1]
     code = ("import json, sys\nfrom benchmarks.sweeps import measure\nif __name__ == '__main__':\n"
             f"    print(json.dumps(measure({workers}, {n_trials}, {trial_s}, {previous_start})))\n")
-    env = dict(os.environ, PYTHONPATH=str(root) + (os.pathsep + os.environ["PYTHONPATH"]
-                                                    if os.environ.get("PYTHONPATH") else ""))
     with tempfile.TemporaryDirectory() as folder:
         script = Path(folder) / "sweep_child.py"  # a file: Dask's spawned workers import the main module again
         script.write_text(code)
         start = time.perf_counter()
-        done = subprocess.run([sys.executable, str(script)], env=env, cwd=root, capture_output=True, text=True)
+        done = subprocess.run([sys.executable, str(script)], env=child_env(), cwd=REPO, capture_output=True, text=True)
         wall = time.perf_counter() - start
     if done.returncode != 0:
         raise RuntimeError(f"the sweep failed (exit {done.returncode}): {done.stderr.strip()[-500:]}")
@@ -117,13 +115,12 @@ if __name__ == "__main__":
 def loop_beside_another(trial_s, copies):
     """Loop wall times (s) of ``copies`` identical spiking-vision trials run at once, each in a process
     of its own (no Dask): how much one trial slows down when another runs beside it on this machine."""
-    root = Path(__file__).resolve().parents[1]
     with tempfile.TemporaryDirectory() as folder:
         script = Path(folder) / "pair_child.py"
         script.write_text(_PAIR_CHILD)
         go = Path(folder) / "go"
-        children = [subprocess.Popen([sys.executable, str(script), str(trial_s), str(go)], cwd=root,
-                                     env=dict(os.environ, PYTHONPATH=str(root)), stdout=subprocess.PIPE,
+        children = [subprocess.Popen([sys.executable, str(script), str(trial_s), str(go)], cwd=REPO,
+                                     env=child_env(), stdout=subprocess.PIPE,
                                      stderr=subprocess.DEVNULL, text=True) for _ in range(copies)]
         deadline = time.monotonic() + 300.0
         while len(list(Path(folder).glob("go.*"))) < copies and time.monotonic() < deadline:
@@ -162,12 +159,11 @@ def tracking_sweep_wall(workers):
     A fresh process and a fresh output folder, so every trial runs; the kernels come from the cache
     (:func:`run` fills it first).
     """
-    root = Path(__file__).resolve().parents[1]
     with tempfile.TemporaryDirectory() as out:
         command = [sys.executable, "-m", "models.reproduce", "--only", "tracking", "--workers", str(workers),
                    "--no-progress", "--out", out]
         start = time.perf_counter()
-        done = subprocess.run(command, cwd=root, capture_output=True, text=True)
+        done = subprocess.run(command, cwd=REPO, capture_output=True, text=True)
         wall = time.perf_counter() - start
         if done.returncode != 0:
             raise RuntimeError(f"the tracking sweep failed (exit {done.returncode}): {done.stderr.strip()[-500:]}")
@@ -176,6 +172,8 @@ def tracking_sweep_wall(workers):
 
 
 def _tracking_rows(repeats=TRACKING_REPEATS):
+    from models.experiments.tracking import TRIAL_S as TRACKING_TRIAL_S
+
     runs = {1: [], 2: []}
     loads = []
     for _ in range(repeats):
@@ -188,8 +186,8 @@ def _tracking_rows(repeats=TRACKING_REPEATS):
         rows.append({"name": f"tracking sweep (models.reproduce --only tracking), {workers} worker"
                              f"{'s' if workers > 1 else ''}", "value": best[workers]["wall"], "unit": "s wall",
                      "goal": "", "note": f"best of {repeats} (all: {spread([r['wall'] for r in runs[workers]], unit='s')}), "
-                                          f"{best[workers]['trials']} trials of 10 s (the speeds past 1200 °/s one step at a "
-                                          f"time), a fresh process and folder each; the trials' loops "
+                                          f"{best[workers]['trials']} trials of {TRACKING_TRIAL_S:g} s (the speeds past 1200 °/s one step "
+                                          f"at a time), a fresh process and folder each; the trials' loops "
                                           f"{best[workers]['loops']:.1f} s in all; {os.cpu_count()} cores, load average "
                                           f"{min(loads):.1f}-{max(loads):.1f}"})
     ratios = [one["wall"] / two["wall"] for one, two in zip(runs[1], runs[2])]
