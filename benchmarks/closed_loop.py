@@ -4,8 +4,8 @@ The speed goal's trial: the paper's spiking vision path (:mod:`models.loop.close
 the disk at 1200 °/s, 10 s simulated, the event camera and the dual-copter included. It runs on
 the compiled kernel (:mod:`models.engine.fast_vision`, Brian2 as the description) and, for comparison,
 on the Brian2 Cython runtime (shorter, it is slower), each in its own process so that the peak
-memory is that trial's alone (``resource.getrusage``: the maximum resident set of the process,
-Python, NumPy, Brian2 and Numba included). A third process runs a short trial on both engines
+memory is that trial's alone (:func:`benchmarks._child.peak_rss_mib`: the maximum resident set of
+the process, Python, NumPy, Brian2 and Numba included). A third process runs a short trial on both engines
 and counts the differences: memory-layer spikes and 1 kHz trace samples (must be 0).
 
 Rows: ``closed-loop RTF`` (wall time / simulated time of the run on the kernel), the same in CPU
@@ -23,12 +23,11 @@ Command line: ``python -m benchmarks.closed_loop [--quick]`` prints the table.
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import time
 
-from benchmarks._child import REPO, run_child
+from benchmarks._child import REPO, peak_rss_mib, run_child
 from benchmarks._timing import best_of
 
 #: Disk speed of the trial (°/s) [chosen: the fastest disk of the project's speed goal].
@@ -212,7 +211,7 @@ def measure_trial(engine, duration_s, seed=0, instrument=True, rig="default"):
     figures = {
         "engine": engine, "rig": rig, "duration_s": float(duration_s), "wall_s": float(result.wall_s), "cpu_s": cpu_run,
         "build_s": build_s, "n_events": int(result.n_events),
-        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "peak_rss_mib": peak_rss_mib(),
         "share_s": {name: w.wall for name, w in watches.items()},
         "calls": {name: w.calls for name, w in watches.items()},
         "stopwatch_s": _stopwatch_cost_s() if instrument else 0.0,
@@ -260,7 +259,7 @@ def measure_fast_trial(duration_s, seed=0, runs=PLAIN_RUNS, rig="default"):
     for key in ("share_s", "calls", "stopwatch_s"):
         plain[key] = instrumented[key]
     plain["instrumented_wall_s"] = instrumented["wall_s"]
-    plain["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    plain["peak_rss_mib"] = peak_rss_mib()
     return plain
 
 

@@ -7,18 +7,17 @@ Hough network of that size (:class:`models.engine.fast_vision.FastHoughNetwork`,
 by the compiled kernel) is fed each millisecond and computes its 20 steps, as in the closed loop.
 
 Measured per simulated second: camera time, network time, events; and the process's peak memory
-(``resource.getrusage``; Python, Brian2's description of the network and the camera's per-pixel
+(:func:`benchmarks._child.peak_rss_mib`; Python, Brian2's description of the network and the camera's per-pixel
 state included). If the cost grows with the number of events, the time per event stays about
 constant across sizes while the pixels × steps grow 21-fold from the smallest to the largest.
 """
 
 import json
 import os
-import resource
 import sys
 import time
 
-from benchmarks._child import run_child
+from benchmarks._child import peak_rss_mib, run_child
 
 #: Sensor sizes (pixels) [chosen: the DAVIS 240 of the paper up to 1280×720].
 SENSORS = ((240, 180), (346, 260), (640, 480), (1280, 720))
@@ -61,7 +60,7 @@ def measure(width, height, duration_s, speed_deg_s=SPEED_DEG_S):
     return {"width": int(width), "height": int(height), "duration_s": float(duration_s), "n_events": n_events,
             "camera_s": camera_s, "network_s": network_s, "build_s": build_s,
             "n_synapses": int(len(network.compiled.post)),
-            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+            "peak_rss_mib": peak_rss_mib(),
             "load_average": os.getloadavg()[0]}
 
 

@@ -3,13 +3,12 @@
 A synthetic recording (seeded) of a straight edge turning at 360 °/s through the centre of a
 346×260 sensor, 2 M events/s with 10 % uniform noise, is written chunk by chunk as HDF5 into a
 temporary folder (deleted afterwards); the command line then estimates its angle with the CPU
-baseline, in a child process whose peak resident memory (``ru_maxrss``) and wall time are
-measured. Rows: peak memory (goal: at most 1 GiB for 100 M events) and events per second.
+baseline, in a child process whose peak resident memory (its own ``VmHWM``,
+:func:`benchmarks._child.peak_rss_mib`) and wall time are measured. Rows: peak memory (goal: at most 1 GiB for 100 M events) and events per second.
 The number of events: 100 M, 2 M with ``--quick``, or ``NEURODRONE_STREAM_EVENTS``.
 """
 
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -17,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks._child import run_module_measured
 from plant.event_io import open_writer
 from plant.events import empty_events
 
@@ -61,19 +61,10 @@ def write_synthetic(path, n_events):
 def measure(path, estimator="cpu", extra=()):
     """Run the command line on ``path`` in a child; (wall s, peak RSS MiB of that child).
 
-    The peak is the child's own (``os.wait4``), not ``RUSAGE_CHILDREN``'s maximum over every
-    child this process has waited for (in ``python -m benchmarks`` that is a child of an earlier
-    benchmark)."""
+    The peak is the child's own (:func:`benchmarks._child.run_module_measured`), not its
+    ``ru_maxrss``, which starts at this process's peak."""
     out = Path(path).with_suffix(".csv")
-    command = [sys.executable, "-m", "models.hough", str(path), "--estimator", estimator, "--out", str(out), *extra]
-    start = time.perf_counter()
-    child = subprocess.Popen(command, stdout=subprocess.DEVNULL)
-    _, status, usage = os.wait4(child.pid, 0)
-    wall = time.perf_counter() - start
-    child.returncode = os.waitstatus_to_exitcode(status)  # reaped here: Popen must not wait for it again
-    if child.returncode != 0:
-        raise subprocess.CalledProcessError(child.returncode, command)
-    return wall, usage.ru_maxrss / 1024.0
+    return run_module_measured("models.hough", str(path), "--estimator", estimator, "--out", str(out), *extra)
 
 
 def run(quick=False):
@@ -88,7 +79,7 @@ def run(quick=False):
     note = f"{written / 1e6:.0f} M events, {written / RATE_EV_S:.0f} s of a 346x260 recording (HDF5)"
     return [
         {"name": "hough cpu streamed: peak memory", "value": peak_mib, "unit": "MiB", "goal": "<= 1024",
-         "note": note + ", child's ru_maxrss"},
+         "note": note + ", the child's own peak (VmHWM)"},
         {"name": "hough cpu streamed: throughput", "value": written / wall / 1e6, "unit": "M events/s", "goal": "",
          "note": f"{wall:.0f} s wall, reading included; writing the file: {written / write_s / 1e6:.1f} M events/s"},
     ]

@@ -1,0 +1,45 @@
+"""The benchmarks' peak-memory measurement: a child's own peak, not its parent's.
+
+A child that ``subprocess`` starts inherits its parent's peak in ``ru_maxrss`` on Linux (the
+reason for :func:`benchmarks._child.peak_rss_mib`); these tests hold a large array in the test's
+process while a small child runs, so they fail wherever the child's figure includes the parent.
+"""
+
+import json
+import sys
+
+import numpy as np
+import pytest
+
+from benchmarks._child import peak_rss_mib, run_module_measured
+
+linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="VmHWM is Linux's")
+
+#: Memory the test's process holds while its child runs (MiB).
+PARENT_HOLDS_MIB = 400
+
+
+def test_peak_rss_grows_with_an_allocation():
+    before = peak_rss_mib()
+    block = np.ones(int(200 * 2 ** 20 // 8))  # 200 MiB, every page written
+    after = peak_rss_mib()
+    assert block[-1] == 1.0
+    assert after - before >= 190.0  # the 200 MiB, less what was already free within the old peak
+
+
+@linux_only
+def test_a_childs_peak_is_its_own(tmp_path):
+    held = np.ones(int(PARENT_HOLDS_MIB * 2 ** 20 // 8))
+    assert peak_rss_mib() >= PARENT_HOLDS_MIB
+    document = tmp_path / "small.json"
+    document.write_text(json.dumps({"a": 1}))
+    wall, child_mib = run_module_measured("json.tool", document)
+    assert held[0] == 1.0
+    assert wall > 0.0
+    # a bare Python with json: 10-30 MiB here; ru_maxrss would say at least the parent's 400
+    assert 1.0 < child_mib < 100.0
+
+
+def test_a_failing_module_is_one_clear_error(tmp_path):
+    with pytest.raises(RuntimeError, match=r"python -m json\.tool failed \(exit 2\): .*missing\.json"):
+        run_module_measured("json.tool", tmp_path / "missing.json")
