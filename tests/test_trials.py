@@ -271,7 +271,9 @@ def test_a_session_keeps_one_cluster_for_several_sweeps(tmp_path):
         with SweepSession(workers=1) as session:
             run_sweep(specs[:2], {str(tmp_path / "a")!r}, progress=False, session=session)
             assert session.parallel_trials() == 1
-            assert session.startup_s["cluster"] > 0 and session.startup_s["warm_up"] >= 0
+            # stand-ins are not closed-loop trials: nothing to warm up, far less than the cluster's start
+            assert set(session.startup_s) == {{"warm_up", "cluster"}}
+            assert 0 <= session.startup_s["warm_up"] < session.startup_s["cluster"]
             run_sweep(specs[2:], {str(tmp_path / "a")!r}, progress=False, session=session)
         run_sweep(specs[:2], {str(tmp_path / "b")!r}, workers=1, progress=False)
         run_sweep(specs[2:], {str(tmp_path / "b")!r}, workers=1, progress=False)
