@@ -25,9 +25,13 @@ class FakeContext:
         self.out, self.lose_at, self.parallel, self.base_losses = tmp_path, lose_at, parallel, set(base_losses)
         self.order = random.Random(order_seed)
         self.ran, self.sweeps = [], 0
+        self.session = sweeps.SweepSession(workers=0)  # never started: the figures are drawn in this process
 
     def arrays(self, spec):
-        return None
+        return None  # the fake trials keep no traces
+
+    def arrays_path(self, spec):
+        return self.out / "no_traces.npz"
 
     def _result(self, spec):
         path, speed = tracking.trial_path_speed(spec)

@@ -264,10 +264,12 @@ def test_local_workers_fork_on_linux():
 
 def test_a_session_keeps_one_cluster_for_several_sweeps(tmp_path):
     """Two sweeps in one SweepSession run on the same worker process (one cluster started once);
-    two sweeps without a session each start their own, and every result equals the in-process one."""
+    calls beside them (run_calls) run on two workers or more, else here; two sweeps without a
+    session each start their own, and every result equals the in-process one."""
     log = tmp_path / "runs.log"
     specs = _standin_specs(4, log=log)
     script = _sweep_script(tmp_path, specs, f"""
+        assert SweepSession(workers=0).run_calls([(divmod, (7, 2))]) == [(3, 1)]  # not started: here
         with SweepSession(workers=1) as session:
             run_sweep(specs[:2], {str(tmp_path / "a")!r}, progress=False, session=session)
             assert session.parallel_trials() == 1
@@ -275,6 +277,19 @@ def test_a_session_keeps_one_cluster_for_several_sweeps(tmp_path):
             assert set(session.startup_s) == {{"warm_up", "cluster"}}
             assert 0 <= session.startup_s["warm_up"] < session.startup_s["cluster"]
             run_sweep(specs[2:], {str(tmp_path / "a")!r}, progress=False, session=session)
+            # calls beside the sweeps (a command's figures): with one worker, in this process
+            import operator, os
+            assert session.run_calls([(operator.add, (1, 2)), (os.getpid, ())]) == [3, os.getpid()]
+        with SweepSession(workers=2) as pair:
+            pair.client([])  # started, nothing to warm up
+            # with two workers side by side on them, the results in order, an exception raised here
+            answers = pair.run_calls([(operator.add, (1, 2)), (os.getpid, ()), (os.getpid, ())])
+            assert answers[0] == 3 and os.getpid() not in answers[1:], answers
+            try:
+                pair.run_calls([(operator.truediv, (1, 0)), (operator.add, (1, 1))])
+                raise SystemExit("run_calls swallowed the call's exception")
+            except ZeroDivisionError:
+                pass
         run_sweep(specs[:2], {str(tmp_path / "b")!r}, workers=1, progress=False)
         run_sweep(specs[2:], {str(tmp_path / "b")!r}, workers=1, progress=False)
     """, name="session.py")

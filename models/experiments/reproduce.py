@@ -171,8 +171,13 @@ class Context:
         self.code_versions.update(r.get("code_version", "unknown") for r in results)
         return results
 
+    def arrays_path(self, spec):
+        """Where the trial ``spec`` keeps its traces (``.npz``; it may not exist)."""
+        return result_path(self.trials_dir, spec).with_suffix(".npz")
+
     def arrays(self, spec):
-        path = result_path(self.trials_dir, spec).with_suffix(".npz")
+        """The traces of the trial ``spec`` (None where it kept none)."""
+        path = self.arrays_path(spec)
         return np.load(path) if path.exists() else None
 
 

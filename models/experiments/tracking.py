@@ -121,8 +121,11 @@ def run_tracking(ctx):
         table[path][str(speed)] = row
         specs_by[path, speed] = spec
     findings = tracking_findings(table)
-    _figure_tracking_rmse(ctx, table)
-    _figure_tracking_traces(ctx, table, specs_by)
+    # the two figures side by side on the sweep's workers, where they are still running
+    speed = int(QUICK["speed_deg_s"])
+    traces = {path: ctx.arrays_path(specs_by[path, speed]) for path in PATHS if (path, speed) in specs_by}
+    ctx.session.run_calls([(_figure_tracking_rmse, (ctx.out / "fig5_tracking_rmse.png", table, ctx.quick)),
+                           (_figure_tracking_traces, (ctx.out / "tracking_traces.png", table, traces))])
     return {**table, "findings": findings, "rig": rig_of(next(iter(specs_by.values())))}
 
 
@@ -213,7 +216,8 @@ def run_hand_turns(ctx):
     return out
 
 
-def _figure_tracking_rmse(ctx, table):
+def _figure_tracking_rmse(path_png, table, quick):
+    """Fig. 5 (RMSE against disk speed, both paths) into ``path_png``."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.6))
     for path, colour in (("snn", "tab:orange"), ("cpu", "tab:blue")):
@@ -229,23 +233,25 @@ def _figure_tracking_rmse(ctx, table):
     ax.set_xlabel("disk speed (°/s)")
     ax.set_ylabel("RMSE after the plant's delay (°)")
     ax.set_yscale("log")
-    ax.set_title("Tracking the horizon (cf. Fig. 5)" + (" — quick run" if ctx.quick else ""))
+    ax.set_title("Tracking the horizon (cf. Fig. 5)" + (" — quick run" if quick else ""))
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    save_figure(fig, ctx.out / "fig5_tracking_rmse.png")
+    save_figure(fig, path_png)
 
 
-def _figure_tracking_traces(ctx, table, specs_by):
+def _figure_tracking_traces(path_png, table, arrays_paths):
+    """Each path's traces at the quick demo's speed (``arrays_paths``: path → its trial's ``.npz``)
+    into ``path_png``."""
     from plant.angles import axial_difference, full_difference
 
     plt = pyplot()
     speed = int(QUICK["speed_deg_s"])
     fig, axes = plt.subplots(2, 1, figsize=(7, 4.5), sharex=True)
     for ax, path in zip(axes, PATHS):
-        spec = specs_by.get((path, speed))
-        arrays = ctx.arrays(spec) if spec is not None else None
-        if arrays is None:
+        npz = arrays_paths.get(path)
+        if npz is None or not npz.exists():
             continue
+        arrays = np.load(npz)
         t = arrays["t_s"]
         diff = axial_difference if path == "snn" else full_difference
         ax.plot(t, full_difference(arrays["disk_encoder_deg"], arrays["drone_encoder_deg"]), lw=0.8,
@@ -260,7 +266,7 @@ def _figure_tracking_traces(ctx, table, specs_by):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, loc="upper right")
     axes[-1].set_xlabel("time (s)")
-    save_figure(fig, ctx.out / "tracking_traces.png")
+    save_figure(fig, path_png)
 
 
 def _figure_hand_turns(ctx, specs):

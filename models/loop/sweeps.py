@@ -323,6 +323,19 @@ class SweepSession:
         self._client.register_plugin(_ImportBrianOnWorkers(), name="neurodrone-import-brian")
         return self._client
 
+    def run_calls(self, calls):
+        """Run independent calls ``(function, args)`` side by side on the session's cluster where
+        it is running with two workers or more (the end of a command: its figures), else one after
+        another in this process (one worker would run them one after another too, after their
+        transfer: 0.1-0.2 s more for the tracking sweep's two figures, measured).
+
+        The functions and their arguments must pickle (module-level functions, plain data) and
+        what they write must be where this process reads it, as for the trials. Returns their
+        results in order; where one raises, its exception is raised here."""
+        if self._client is None or len(calls) < 2 or self.parallel_trials() < 2:
+            return [function(*args) for function, args in calls]
+        return self._client.gather([self._client.submit(function, *args, pure=False) for function, args in calls])
+
     def parallel_trials(self):
         """How many trials run at once: the workers of the running cluster, else of the settings (>= 1)."""
         if self._client is not None:
