@@ -15,7 +15,10 @@ the sweep's wall time; the rest is start-up (imports, warm-up, cluster) and hand
 
 The paper's own sweep, measured the same way (not in ``--quick``): ``python -m models.reproduce --only
 tracking`` (Fig. 5's seven speeds on both paths, and the speeds beyond 1200 °/s until a path loses the
-line) on 1 and then 2 workers, each into a fresh folder in a fresh process, the command's wall time.
+line) on 1 and then 2 workers, each into a fresh folder in a fresh process, the command's wall time;
+and the same speed-up with the trials' loops held at the 1-worker sweep's (each sweep's wall time
+less its loops over its workers, plus the 1-worker loops over 1 and 2): what the start-up, the end
+and each trial's build allow, apart from how fast this machine ran the loops in that run.
 """
 
 import json
@@ -197,6 +200,16 @@ def _tracking_rows(repeats=TRACKING_REPEATS):
                  "note": f"ratio of the two rows above (same sitting, the best of each); each alternating pair: "
                          f"{spread(ratios, digits=3)}; the same trials' loops took {loops_ratio:.2f}x as long on "
                          f"2 workers as on 1"})
+    # what the workers do not share: each sweep's wall less its trials' loops spread over its workers
+    alone = {workers: best[workers]["wall"] - best[workers]["loops"] / workers for workers in (1, 2)}
+    loops_one = best[1]["loops"]
+    rows.append({"name": "tracking sweep: speed-up of 2 workers over 1, the loops' speed held equal",
+                 "value": (alone[1] + loops_one) / (alone[2] + loops_one / 2), "unit": "x", "goal": "",
+                 "note": f"the row above, had the trials' loops run as fast on 2 workers as on 1 (this machine's "
+                         f"spread moves them by 5-15 % from run to run): each sweep's wall time less its loops over its "
+                         f"workers is {alone[1]:.2f} s (1 worker) and {alone[2]:.2f} s (2 workers: the start-up, "
+                         f"the end, each trial's build and metrics on its worker), and the 1-worker loops "
+                         f"{loops_one:.1f} s"})
     return rows
 
 
