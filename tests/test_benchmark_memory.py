@@ -19,12 +19,20 @@ linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Vm
 PARENT_HOLDS_MIB = 400
 
 
-def test_peak_rss_grows_with_an_allocation():
-    before = peak_rss_mib()
+def _resident_mib():
+    """This process's resident memory now (MiB; Linux's VmRSS)."""
+    with open("/proc/self/status") as status:
+        return next(int(line.split()[1]) for line in status if line.startswith("VmRSS:")) / 1024.0
+
+
+@linux_only
+def test_peak_rss_covers_an_allocation():
+    resident = _resident_mib()
     block = np.ones(int(200 * 2 ** 20 // 8))  # 200 MiB, every page written
     after = peak_rss_mib()
     assert block[-1] == 1.0
-    assert after - before >= 190.0  # the 200 MiB, less what was already free within the old peak
+    # at least what was resident plus the block (the peak before may be higher: earlier tests)
+    assert after >= resident + 190.0
 
 
 @linux_only
