@@ -1,4 +1,12 @@
-"""Run the benchmarks and print one table: ``python -m benchmarks [NAME ...] [--quick] [--json FILE]``."""
+"""Run the benchmarks and print one table: ``python -m benchmarks [NAME ...] [--quick] [--json FILE]``.
+
+Each benchmark runs in a process of its own (``python -m benchmarks --child NAME``, through
+:func:`benchmarks._child.run_child`): what one leaves behind cannot slow the next. In one process,
+after the controller benchmark had run, Brian2's Cython runtime stepped the generic engine's plain
+network at 3,800 steps/s instead of 16,000 (its run loop's garbage collections then walk the
+1.3 million objects left behind), which made the generic engine look 4x faster than it is; a
+benchmark that crashes its process leaves the others' rows as they are.
+"""
 
 import argparse
 import importlib
@@ -10,6 +18,7 @@ import sys
 import time
 
 import benchmarks
+from benchmarks._child import run_child
 from neurodrone_common.atomic import atomic_write
 
 
@@ -48,18 +57,20 @@ def main(argv=None):
     parser.add_argument("names", nargs="*", help=f"benchmarks to run (default: all of {', '.join(names)})")
     parser.add_argument("--quick", action="store_true", help="shorter runs (less precise figures)")
     parser.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)  # one benchmark, rows as JSON
     args = parser.parse_args(argv)
     unknown = [n for n in args.names if n not in names]
     if unknown:
         print(f"error: unknown benchmark {unknown[0]!r}; choose from {', '.join(names)}", file=sys.stderr)
         return 2
+    if args.child:
+        return _child(args.names, args.quick)
     rows = []
     for name in args.names or names:
         start = time.perf_counter()
         print(f"running {name} ...", file=sys.stderr, flush=True)
         try:
-            module = importlib.import_module(f"benchmarks.{name}")
-            rows.extend(module.run(quick=args.quick))
+            rows.extend(run_child("benchmarks", name, *(["--quick"] if args.quick else []), timeout=3600)["rows"])
         except Exception as exc:  # a failing benchmark must not hide the others' figures
             rows.append({"name": name, "value": None, "unit": "", "goal": "", "note": f"failed: {exc}"})
         print(f"  {name}: {time.perf_counter() - start:.1f} s", file=sys.stderr, flush=True)
@@ -68,6 +79,22 @@ def main(argv=None):
     if args.json:
         atomic_write(args.json, json.dumps({"machine": machine_description(), "rows": rows}, indent=2))
     return 0
+
+
+def _child(names, quick):
+    """Run the benchmarks ``names`` in this process; print their rows as one JSON line."""
+    rows = []
+    for name in names:
+        rows.extend(importlib.import_module(f"benchmarks.{name}").run(quick=quick))
+    print(json.dumps({"rows": rows}, default=_plain))
+    return 0
+
+
+def _plain(value):
+    """A NumPy scalar in a row as the Python number it holds."""
+    if hasattr(value, "item"):
+        return value.item()
+    raise TypeError(f"a benchmark row holds a {type(value).__name__}, which JSON cannot write")
 
 
 if __name__ == "__main__":

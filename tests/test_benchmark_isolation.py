@@ -1,4 +1,5 @@
-"""The benchmarks' peak-memory measurement: a child's own peak, not its parent's.
+"""The benchmarks' own measurement: a child's peak memory is its own, and each benchmark runs in
+a process of its own.
 
 A child that ``subprocess`` starts inherits its parent's peak in ``ru_maxrss`` on Linux (the
 reason for :func:`benchmarks._child.peak_rss_mib`); these tests hold a large array in the test's
@@ -51,3 +52,24 @@ def test_a_childs_peak_is_its_own(tmp_path):
 def test_a_failing_module_is_one_clear_error(tmp_path):
     with pytest.raises(RuntimeError, match=r"python -m json\.tool failed \(exit 2\): .*missing\.json"):
         run_module_measured("json.tool", tmp_path / "missing.json")
+
+
+def test_each_benchmark_runs_in_a_process_of_its_own(tmp_path):
+    """``python -m benchmarks NAME --json FILE``: the rows come back from the benchmark's own
+    process (the parent never imports it), as JSON with plain numbers."""
+    import subprocess
+
+    from benchmarks._child import REPO, child_env
+
+    out = tmp_path / "rows.json"
+    code = ("import sys, benchmarks.__main__ as table\n"
+            "status = table.main(['dualcopter', '--quick', '--json', sys.argv[1]])\n"
+            "assert 'benchmarks.dualcopter' not in sys.modules, 'the benchmark ran in the parent'\n"
+            "sys.exit(status)\n")
+    done = subprocess.run([sys.executable, "-c", code, str(out)], cwd=REPO, env=child_env(), capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = json.loads(out.read_text())["rows"]
+    assert rows and all(isinstance(row["value"], float) for row in rows)
+    step = next(row for row in rows if row["name"].startswith("dualcopter step"))
+    assert 0.0 < step["value"] < 1e4  # µs per 1 ms step: a measured time, not a placeholder
