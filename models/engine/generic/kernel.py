@@ -79,7 +79,30 @@ def _fetch(kind, x, m, index, contiguous, mem, regs, pre, post, ext, ext_row, bu
 
 
 @njit(cache=True)
-def _store(op, flags, kind, x, m, index, mem, pre, post, value, cond, use_cond):
+def _store_row(flags, dst, value, cond, use_cond, m):
+    """A plain store into one memory row ``dst`` (the elements 0..m-1 of a group): ``value`` (as a
+    boolean where ``flags`` say so) where ``cond`` is not 0 (everywhere without ``use_cond``), in
+    loops without a branch on the data, which the compiler vectorises."""
+    if flags & F_BOOL:
+        if use_cond:
+            for k in range(m):
+                dst[k] = (1.0 if value[k] != 0.0 else 0.0) if cond[k] != 0.0 else dst[k]
+        else:
+            for k in range(m):
+                dst[k] = 1.0 if value[k] != 0.0 else 0.0
+    elif use_cond:
+        for k in range(m):
+            dst[k] = value[k] if cond[k] != 0.0 else dst[k]
+    else:
+        for k in range(m):
+            dst[k] = value[k]
+
+
+@njit(cache=True)
+def _store(op, flags, kind, x, m, index, contiguous, mem, pre, post, value, cond, use_cond):
+    if op == I_STORE and kind == K_MAIN and contiguous and not flags & F_INT:
+        _store_row(flags, mem[x:x + m], value, cond, use_cond, m)
+        return
     for k in range(m):
         if use_cond and cond[k] == 0.0:
             continue
@@ -154,9 +177,9 @@ def _binary(op, out, x, y, m):
     elif op == I_OR:
         for k in range(m):
             out[k] = 1.0 if (x[k] != 0.0 or y[k] != 0.0) else 0.0
-    elif op == I_TIMESTEP:
+    elif op == I_TIMESTEP:  # NumPy's int64 conversion truncates: np.trunc, the same integer, vectorised
         for k in range(m):
-            out[k] = float(int((x[k] + 1e-3 * y[k]) / y[k]))
+            out[k] = np.trunc((x[k] + 1e-3 * y[k]) / y[k])
 
 
 @njit(cache=True)
@@ -249,7 +272,7 @@ def _program(start, stop, code, m, index, contiguous, mem, regs, pre, post, ext,
         if op >= I_STORE:
             value = _fetch(kb, b, m, index, contiguous, mem, regs, pre, post, ext, ext_row, bufs[1])
             cond = regs[c, :m] if kc >= 0 else bufs[2, :m]
-            _store(op, dst, ka, a, m, index, mem, pre, post, value, cond, kc >= 0)
+            _store(op, dst, ka, a, m, index, contiguous, mem, pre, post, value, cond, kc >= 0)
             continue
         out = regs[dst, :m]
         if (ka == K_SCALAR) != (kb == K_SCALAR) and op >= I_ADD and op <= I_NE:
