@@ -76,8 +76,7 @@ import atexit, runpy, sys
 from benchmarks._child import peak_rss_mib
 record = sys.argv.pop(1)
 atexit.register(lambda: open(record, "w").write(repr(peak_rss_mib())))
-sys.argv[0] = sys.argv[1]
-runpy.run_module(sys.argv.pop(1), run_name="__main__", alter_sys=True)
+runpy.run_module(sys.argv.pop(1), run_name="__main__", alter_sys=True)  # sys.argv[0]: the module's file
 """
 
 

@@ -27,7 +27,7 @@ import subprocess
 import sys
 import time
 
-from benchmarks._child import REPO, peak_rss_mib, run_child
+from benchmarks._child import REPO, child_env, peak_rss_mib, run_child
 from benchmarks._timing import best_of
 
 #: Disk speed of the trial (°/s) [chosen: the fastest disk of the project's speed goal].
@@ -420,7 +420,7 @@ def _demo_rows(quick):
             start = time.perf_counter()
             proc = subprocess.run([sys.executable, "-m", "models.reproduce", "--quick", "--out", out,
                                    "--no-progress"], cwd=REPO, capture_output=True, text=True, timeout=1800,
-                                  env=dict(os.environ))
+                                  env=child_env())
             wall = time.perf_counter() - start
         note = "both paths, 3 s at 800 deg/s, Dask local cluster" if proc.returncode == 0 else \
             f"failed (exit {proc.returncode}): {proc.stderr.strip().splitlines()[-1:]}"

@@ -166,7 +166,7 @@ def tracking_sweep_wall(workers):
         command = [sys.executable, "-m", "models.reproduce", "--only", "tracking", "--workers", str(workers),
                    "--no-progress", "--out", out]
         start = time.perf_counter()
-        done = subprocess.run(command, cwd=REPO, capture_output=True, text=True)
+        done = subprocess.run(command, cwd=REPO, env=child_env(), capture_output=True, text=True)
         wall = time.perf_counter() - start
         if done.returncode != 0:
             raise RuntimeError(f"the tracking sweep failed (exit {done.returncode}): {done.stderr.strip()[-500:]}")
@@ -204,7 +204,7 @@ def _tracking_rows(repeats=TRACKING_REPEATS):
     alone = {workers: best[workers]["wall"] - best[workers]["loops"] / workers for workers in (1, 2)}
     loops_one = best[1]["loops"]
     rows.append({"name": "tracking sweep: speed-up of 2 workers over 1, the loops' speed held equal",
-                 "value": (alone[1] + loops_one) / (alone[2] + loops_one / 2), "unit": "x", "goal": "",
+                 "value": best[1]["wall"] / (alone[2] + loops_one / 2), "unit": "x", "goal": "",
                  "note": f"the row above, had the trials' loops run as fast on 2 workers as on 1 (this machine's "
                          f"spread moves them by 5-15 % from run to run): each sweep's wall time less its loops over its "
                          f"workers is {alone[1]:.2f} s (1 worker) and {alone[2]:.2f} s (2 workers: the start-up, "

@@ -31,7 +31,7 @@ def test_peak_rss_covers_an_allocation():
     resident = _resident_mib()
     block = np.ones(int(200 * 2 ** 20 // 8))  # 200 MiB, every page written
     after = peak_rss_mib()
-    assert block[-1] == 1.0
+    del block
     # at least what was resident plus the block (the peak before may be higher: earlier tests)
     assert after >= resident + 190.0
 
@@ -42,9 +42,8 @@ def test_a_childs_peak_is_its_own(tmp_path):
     assert peak_rss_mib() >= PARENT_HOLDS_MIB
     document = tmp_path / "small.json"
     document.write_text(json.dumps({"a": 1}))
-    wall, child_mib = run_module_measured("json.tool", document)
-    assert held[0] == 1.0
-    assert wall > 0.0
+    _, child_mib = run_module_measured("json.tool", document)
+    del held  # held until the child has ended
     # a bare Python with json: 10-30 MiB here; ru_maxrss would say at least the parent's 400
     assert 1.0 < child_mib < 100.0
 

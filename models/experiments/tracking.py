@@ -125,7 +125,7 @@ def run_tracking(ctx):
     speed = int(QUICK["speed_deg_s"])
     traces = {path: ctx.arrays_path(specs_by[path, speed]) for path in PATHS if (path, speed) in specs_by}
     ctx.session.run_calls([(_figure_tracking_rmse, (ctx.out / "fig5_tracking_rmse.png", table, ctx.quick)),
-                           (_figure_tracking_traces, (ctx.out / "tracking_traces.png", table, traces))])
+                           (_figure_tracking_traces, (ctx.out / "tracking_traces.png", table, speed, traces))])
     return {**table, "findings": findings, "rig": rig_of(next(iter(specs_by.values())))}
 
 
@@ -239,13 +239,12 @@ def _figure_tracking_rmse(path_png, table, quick):
     save_figure(fig, path_png)
 
 
-def _figure_tracking_traces(path_png, table, arrays_paths):
-    """Each path's traces at the quick demo's speed (``arrays_paths``: path → its trial's ``.npz``)
-    into ``path_png``."""
+def _figure_tracking_traces(path_png, table, speed, arrays_paths):
+    """Each path's traces at the disk speed ``speed`` (°/s; ``arrays_paths``: path → its trial's
+    ``.npz``) into ``path_png``."""
     from plant.angles import axial_difference, full_difference
 
     plt = pyplot()
-    speed = int(QUICK["speed_deg_s"])
     fig, axes = plt.subplots(2, 1, figsize=(7, 4.5), sharex=True)
     for ax, path in zip(axes, PATHS):
         npz = arrays_paths.get(path)
